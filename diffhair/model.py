@@ -1,0 +1,313 @@
+"""The hair model (paper 3.1): strands -> billboard particles with widths, tangents and normals.
+
+A model is split in two:
+
+* :class:`HairLayout`, the static structure fixed when a style is built (how many particles
+  each strand has and at which arc-length fractions, which particles are specular samples, the
+  left/right neighbours, relative depth levels and reference-buffer identities). It is plain
+  numpy, hashed by identity, and passed to jitted functions as a static argument.
+* :class:`HairParams` and :class:`ShadingParams`, the differentiable pytrees (control points,
+  widths, light, tones, highlight parameters) that fitting optimises.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from .spline import dense_curve, resample_by_arc_length
+from .style import Shading, Specular, Style, Tones
+
+#: Channels of the reference buffer's strand identity (vertices of a regular 4-simplex).
+ID_CHANNELS = 4
+
+
+# ----------------------------------------------------------------------------- pytrees
+
+
+class HairParams(eqx.Module):
+    points: Float[Array, "s c 3"]  # control points, padded past counts[s] with the tip
+    widths: Float[Array, "s"]
+
+
+class ShadingParams(eqx.Module):
+    light_direction: Float[Array, "3"]
+    light_color: Float[Array, "3"]
+    hair_thresholds: Float[Array, "k"]
+    hair_colors: Float[Array, "k+1 3"]
+    skin_thresholds: Float[Array, "j"]
+    skin_colors: Float[Array, "j+1 3"]
+    outline_threshold: Float[Array, ""]
+    outline_color: Float[Array, "3"]
+    ks: Float[Array, ""]
+    weight: Float[Array, ""]
+    shininess: Float[Array, ""]
+    spec_threshold: Float[Array, ""]
+    merge_distance: Float[Array, ""]
+    link_distance: Float[Array, ""]
+    strip_width: Float[Array, ""]
+    zigzag: Float[Array, ""]
+    spec_color: Float[Array, "3"]
+
+
+class Particles(NamedTuple):
+    position: Float[Array, "n 3"]
+    tangent: Float[Array, "n 3"]  # unit T, pointing towards the root (T_i = p_{i-1} - p_i)
+    normal: Float[Array, "n 3"]  # unit N, away from the head
+    width: Float[Array, "n"]  # billboard diameter, world units: strand width * f(t)
+    t: Float[Array, "n"]
+
+
+@dataclass(frozen=True, eq=False)  # hashed by identity: one compile per layout
+class HairLayout:
+    counts: np.ndarray  # (s,) real control points per strand
+    strand: np.ndarray  # (n,) strand of each particle, strands contiguous, root first
+    t: np.ndarray  # (n,) arc-length fraction from root (0) to tip (1)
+    first: np.ndarray  # (s,) index of each strand's root particle
+    size: np.ndarray  # (s,) particles per strand
+    spec_index: np.ndarray  # (m,) particles that are specular samples, strand-contiguous
+    spec_strand: np.ndarray  # (m,)
+    left: np.ndarray  # (s,) left neighbour or -1
+    right: np.ndarray  # (s,) right neighbour or -1
+    levels: np.ndarray  # (s,) relative depth level 0 back, 1 middle, 2 front
+    ids: np.ndarray  # (s, ID_CHANNELS) unit identity vectors for the reference buffer
+    head_center: np.ndarray  # (3,)
+    head_radius: float
+    shift_x: float
+
+    @property
+    def n_strands(self) -> int:
+        return len(self.counts)
+
+    @property
+    def n_particles(self) -> int:
+        return len(self.strand)
+
+    @property
+    def n_specular(self) -> int:
+        return len(self.spec_index)
+
+
+# ----------------------------------------------------------------------------- geometry
+
+
+def width_profile(t, shift_x: float = 0.2):
+    """The paper's billboard scale f(t) = sin((t + shiftX) pi / (1 + shiftX))."""
+    return jnp.sin((t + shift_x) * jnp.pi / (1.0 + shift_x))
+
+
+def root_fade(t):
+    """The silhouette fade g(t) = (1 - cos(t pi)) / 2: 0 at the root, 1 at the tip (paper 3.3)."""
+    return 0.5 * (1.0 - jnp.cos(t * jnp.pi))
+
+
+def safe_normalize(x, fallback):
+    """x / |x|, or ``fallback`` where |x| is ~0; NaN-free in value and gradient."""
+    sq = jnp.sum(x * x, axis=-1, keepdims=True)
+    ok = sq > 1e-18
+    return jnp.where(ok, x / jnp.sqrt(jnp.where(ok, sq, 1.0)), fallback)
+
+
+def perpendicular(v):
+    """A unit vector perpendicular to unit ``v`` (cross with the world axis least aligned)."""
+    ex = jnp.broadcast_to(jnp.array([1.0, 0.0, 0.0], v.dtype), v.shape)
+    ey = jnp.broadcast_to(jnp.array([0.0, 1.0, 0.0], v.dtype), v.shape)
+    axis = jnp.where(jnp.abs(v[..., :1]) < 0.9, ex, ey)
+    return safe_normalize(jnp.cross(v, axis), ey)
+
+
+def strand_normals(tangent: Float[Array, "n 3"], outward: Float[Array, "n 3"]) -> Float[Array, "n 3"]:
+    """N = normalize(R x T) with R = T x H (SPEC 1): perpendicular to T, facing away from the head.
+
+    (The paper's normalize(T) x normalize(R) points into the head.) Where T is parallel to H, R
+    vanishes and a fixed perpendicular of T stands in for it, so no NaN appears.
+    """
+    r = jnp.cross(tangent, outward)
+    r = safe_normalize(r, perpendicular(tangent))
+    return safe_normalize(jnp.cross(r, tangent), outward)
+
+
+def particles(layout: HairLayout, hair: HairParams) -> Particles:
+    """Billboard particles of every strand (differentiable in control points and widths)."""
+    curve, cum = dense_curve(hair.points, layout.counts)
+    pos = resample_by_arc_length(curve, cum, layout.strand, layout.t)
+    n = layout.n_particles
+    idx = np.arange(n)
+    is_root = idx == layout.first[layout.strand]
+    a = np.where(is_root, idx, idx - 1)  # T_i = p_{i-1} - p_i, and T_1 = p_1 - p_2 at the root
+    b = np.where(is_root, idx + 1, idx)
+    last = layout.first + layout.size - 1
+    chord = pos[layout.first] - pos[last]
+    up = jnp.broadcast_to(jnp.array([0.0, 1.0, 0.0], pos.dtype), chord.shape)
+    chord = safe_normalize(chord, up)[layout.strand]
+    tangent = safe_normalize(pos[a] - pos[b], chord)
+    center = jnp.asarray(layout.head_center, pos.dtype)
+    front = jnp.broadcast_to(jnp.array([0.0, 0.0, 1.0], pos.dtype), pos.shape)
+    outward = safe_normalize(pos - center, front)
+    normal = strand_normals(tangent, outward)
+    t = jnp.asarray(layout.t, pos.dtype)
+    width = hair.widths[layout.strand] * width_profile(t, layout.shift_x)
+    return Particles(pos, tangent, normal, width, t)
+
+
+# ----------------------------------------------------------------------------- building
+
+
+def allocate_particles(lengths: np.ndarray, total: int, minimum: int = 2) -> np.ndarray:
+    """Share ``total`` particles among strands in proportion to length (largest remainder)."""
+    lengths = np.maximum(np.asarray(lengths, dtype=np.float64), 1e-9)
+    share = total * lengths / lengths.sum()
+    n = np.maximum(np.floor(share).astype(int), minimum)
+    while n.sum() < total:
+        n[np.argmax(share - n)] += 1
+    while n.sum() > total:
+        over = np.where(n > minimum, n - share, -np.inf)
+        n[np.argmax(over)] -= 1
+    return n
+
+
+def find_neighbours(roots: np.ndarray, center: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Left and right neighbour of each strand from root positions (paper 3.2): the nearest root
+    on each side along the head's horizontal tangent at the root, -1 where there is none."""
+    s = len(roots)
+    rel = roots - center
+    # Horizontal tangent of the head at the root: +x on the face, wrapping around the back.
+    side = np.stack([rel[:, 2], np.zeros(s), -rel[:, 0]], axis=1)
+    side /= np.maximum(np.linalg.norm(side, axis=1, keepdims=True), 1e-9)
+    left = np.full(s, -1)
+    right = np.full(s, -1)
+    for i in range(s):
+        d = roots - roots[i]
+        along = d @ side[i]
+        dist = np.linalg.norm(d, axis=1)
+        dist[i] = np.inf
+        for sign, out in ((1.0, right), (-1.0, left)):
+            cand = np.where(sign * along > 0.25 * dist, dist, np.inf)
+            j = int(np.argmin(cand))
+            if np.isfinite(cand[j]):
+                out[i] = j
+    return left, right
+
+
+def simplex_vertices(n: int = ID_CHANNELS + 1) -> np.ndarray:
+    """``n`` unit vectors in ``n - 1`` dimensions with equal pairwise distance (a regular simplex)."""
+    e = np.eye(n) - 1.0 / n
+    q, _ = np.linalg.qr(e.T)
+    v = e @ q[:, : n - 1]
+    return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+def assign_identities(points: np.ndarray, widths: np.ndarray, left, right) -> np.ndarray:
+    """Greedy colouring of strands that touch in 3D (or are neighbours) with the simplex's
+    vertices, so strands that can meet on screen get different reference colours."""
+    s = len(points)
+    verts = simplex_vertices()
+    # Strand-to-strand closeness: the closest approach of their control polylines' samples.
+    closeness = np.zeros((s, s))
+    for i in range(s):
+        for j in range(i + 1, s):
+            d = np.linalg.norm(points[i][:, None] - points[j][None], axis=-1).min()
+            reach = widths[i] + widths[j]
+            closeness[i, j] = closeness[j, i] = max(0.0, 1.0 - d / (2.0 * reach))
+    for i in range(s):
+        for j in (left[i], right[i]):
+            if j >= 0:
+                closeness[i, j] = closeness[j, i] = max(closeness[i, j], 1.0)
+    colour = np.full(s, -1)
+    for i in np.argsort(-closeness.sum(1), kind="stable"):
+        cost = np.zeros(len(verts))
+        for j in np.nonzero(closeness[i] > 0)[0]:
+            if colour[j] >= 0:
+                cost[colour[j]] += closeness[i, j]
+        cost += 1e-3 * np.arange(len(verts))  # stable tie-break
+        colour[i] = int(np.argmin(cost))
+    return verts[colour]
+
+
+def _dense_points(style: Style) -> list[np.ndarray]:
+    """Polyline of each strand's control points densified by linear interpolation (for building)."""
+    out = []
+    for s in style.strands:
+        p = np.asarray(s.points)
+        k = np.linspace(0, len(p) - 1, 4 * (len(p) - 1) + 1)
+        lo = np.minimum(np.floor(k).astype(int), len(p) - 2)
+        w = (k - lo)[:, None]
+        out.append(p[lo] * (1 - w) + p[lo + 1] * w)
+    return out
+
+
+def build(style: Style, dtype=jnp.float32) -> tuple[HairLayout, HairParams, ShadingParams]:
+    """Turn a validated style into its static layout and differentiable parameters."""
+    strands = style.strands
+    counts = np.array([len(s.points) for s in strands])
+    c = int(counts.max())
+    padded = np.zeros((len(strands), c, 3))
+    for i, s in enumerate(strands):
+        p = np.asarray(s.points, dtype=np.float64)
+        padded[i, : len(p)] = p
+        padded[i, len(p):] = p[-1]
+    lengths = np.array([np.linalg.norm(np.diff(s.points, axis=0), axis=1).sum() for s in strands])
+    size = allocate_particles(lengths, style.particles)
+    first = np.concatenate([[0], np.cumsum(size)[:-1]])
+    strand = np.repeat(np.arange(len(strands)), size)
+    t = np.concatenate([np.linspace(0.0, 1.0, n) for n in size])
+    spec = []
+    for i, n in enumerate(size):
+        q = max(2, int(round(style.specular_ratio * n)))
+        spec.append(first[i] + np.unique(np.round(np.linspace(0, n - 1, q)).astype(int)))
+    spec_index = np.concatenate(spec)
+    center = np.asarray(style.head_center, dtype=np.float64)
+    roots = padded[:, 0]
+    left, right = find_neighbours(roots, center)
+    widths = np.array([s.width for s in strands])
+    ids = assign_identities(_dense_points(style), widths, left, right)
+    layout = HairLayout(
+        counts=counts, strand=strand, t=t, first=first, size=size, spec_index=spec_index,
+        spec_strand=strand[spec_index], left=left, right=right,
+        levels=np.array([s.level for s in strands]), ids=ids, head_center=center,
+        head_radius=float(style.head_radius), shift_x=float(style.shift_x))
+    hair = HairParams(jnp.asarray(padded, dtype), jnp.asarray(widths, dtype))
+    return layout, hair, shading_params(style.shading, dtype)
+
+
+def shading_params(sh: Shading, dtype=jnp.float32) -> ShadingParams:
+    a = lambda v: jnp.asarray(np.asarray(v, dtype=np.float64), dtype)  # noqa: E731
+    sp = sh.specular
+    light = np.asarray(sh.light_direction, dtype=np.float64)
+    return ShadingParams(
+        light_direction=a(light / np.linalg.norm(light)), light_color=a(sh.light_color),
+        hair_thresholds=a(sh.hair_tones.thresholds), hair_colors=a(sh.hair_tones.colors),
+        skin_thresholds=a(sh.skin_tones.thresholds), skin_colors=a(sh.skin_tones.colors),
+        outline_threshold=a(sh.outline.threshold), outline_color=a(sh.outline.color),
+        ks=a(sp.ks), weight=a(sp.weight), shininess=a(sp.shininess), spec_threshold=a(sp.threshold),
+        merge_distance=a(sp.merge_distance), link_distance=a(sp.link_distance),
+        strip_width=a(sp.strip_width), zigzag=a(sp.zigzag), spec_color=a(sp.color))
+
+
+def to_style(base: Style, layout: HairLayout, hair: HairParams, shading: ShadingParams) -> Style:
+    """Write fitted parameters back into a style (the inverse of :func:`build`)."""
+    from .style import Outline, Strand
+
+    pts = np.asarray(jax.device_get(hair.points), dtype=np.float64)
+    widths = np.asarray(jax.device_get(hair.widths), dtype=np.float64)
+    strands = [Strand(pts[i, : layout.counts[i]].copy(), float(max(widths[i], 1e-4)), int(layout.levels[i]))
+               for i in range(layout.n_strands)]
+    g = {k: np.asarray(jax.device_get(v), dtype=np.float64) for k, v in vars(shading).items()}
+    col = lambda v: tuple(float(x) for x in np.clip(v, 0.0, 1.0))  # noqa: E731
+    sh = Shading(
+        light_direction=tuple(float(x) for x in g["light_direction"]), light_color=col(g["light_color"]),
+        hair_tones=Tones([float(x) for x in g["hair_thresholds"]], [col(c) for c in g["hair_colors"]]),
+        skin_tones=Tones([float(x) for x in g["skin_thresholds"]], [col(c) for c in g["skin_colors"]]),
+        outline=Outline(float(g["outline_threshold"]), col(g["outline_color"])),
+        specular=Specular(ks=float(g["ks"]), weight=float(np.clip(g["weight"], 0, 1)),
+                          shininess=float(g["shininess"]), threshold=float(g["spec_threshold"]),
+                          merge_distance=float(g["merge_distance"]), link_distance=float(g["link_distance"]),
+                          strip_width=float(g["strip_width"]), zigzag=float(g["zigzag"]),
+                          color=col(g["spec_color"])))
+    return base.replace(strands=strands, shading=sh)

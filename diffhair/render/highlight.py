@@ -1,0 +1,165 @@
+"""The paper's specular highlight (3.4.2): mark, merge, link, and draw zigzag strips.
+
+1. ``specular_groups``: the specular samples (a sparser copy of the particles) whose term passes
+   the threshold are marked; along each strand, links between consecutive marked samples
+   farther apart than ``merge_distance`` are cut, and each group is merged into one point (a
+   membership-weighted mean, so threshold, weight and shininess get gradients).
+2. ``link_groups``: each merged point links to the nearest merged point of its strand's right
+   neighbour within ``link_distance``; following the links gives the strips.
+3. ``strip_segments`` and ``zigzag_alpha``: each link becomes a screen-space segment of a
+   triangle strip whose texture is a zigzag band, one pair of teeth per link, tapered to points
+   at the strip's ends, so strips of any number of points are neither stretched nor squashed.
+   A merged point with no link is drawn as a short lone strip.
+
+Group structure (which sample belongs to which group, which groups link) is discrete and taken
+from the current values without gradient; positions and strengths are differentiable.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Bool, Float, Int
+
+from ..camera import Camera
+from ..model import HairLayout, Particles, ShadingParams, safe_normalize
+from .shade import smoothstep01, soft_membership, specular_term
+from .splat import FAR
+
+TEETH_PER_LINK = 2
+
+
+class Groups(NamedTuple):
+    position: Float[Array, "g 3"]  # merged point
+    tip_direction: Float[Array, "g 3"]  # unit, along the strand towards its tip
+    strength: Float[Array, "g"]  # mean soft membership of the members
+    count: Int[Array, "g"]
+    strand: Int[Array, "g"]  # -1 for unused group slots
+    valid: Bool[Array, "g"]
+    dropped: Int[Array, ""]  # groups past capacity
+    marked: Bool[Array, "m"]  # which specular samples passed the threshold
+
+
+class Links(NamedTuple):
+    succ: Int[Array, "g"]  # the group linked on the right, or -1
+    pred: Int[Array, "g"]  # a group linking to this one from the left, or -1
+    rank: Int[Array, "g"]  # points before this one in its strip
+    length: Int[Array, "g"]  # points in this group's strip
+
+
+def specular_groups(layout: HairLayout, parts: Particles, shading: ShadingParams, softness,
+                    max_groups: int) -> Groups:
+    idx = layout.spec_index
+    pos, normal, tangent = parts.position[idx], parts.normal[idx], parts.tangent[idx]
+    spec = specular_term(normal, tangent, shading.light_direction, ks=shading.ks, weight=shading.weight,
+                         shininess=shading.shininess)
+    member_weight = soft_membership(spec, shading.spec_threshold, softness)
+    marked = jax.lax.stop_gradient(spec > shading.spec_threshold)
+    strand = layout.spec_strand
+    first = np.r_[True, strand[1:] != strand[:-1]]
+    step = jnp.linalg.norm(jax.lax.stop_gradient(pos - jnp.roll(pos, 1, axis=0)), axis=-1)
+    marked_prev = jnp.roll(marked, 1)
+    start = marked & (first | ~marked_prev | (step > shading.merge_distance))
+    gid = jnp.cumsum(start) - 1
+    member = marked & (gid < max_groups)
+    seg = jnp.where(member, gid, max_groups)  # non-members go to a discarded extra segment
+    n = max_groups + 1
+    w = member_weight * member
+    wsum = jax.ops.segment_sum(w, seg, n)[:max_groups]
+    count = jax.ops.segment_sum(member.astype(jnp.int32), seg, n)[:max_groups]
+    valid = count > 0
+    safe = jnp.where(valid, wsum, 1.0)
+    merged = jax.ops.segment_sum(w[:, None] * pos, seg, n)[:max_groups] / safe[:, None]
+    tips = jax.ops.segment_sum(-tangent * member[:, None], seg, n)[:max_groups]
+    tips = safe_normalize(tips, jnp.array([0.0, -1.0, 0.0], pos.dtype))
+    g_strand = jax.ops.segment_max(jnp.where(member, jnp.asarray(strand), -1), seg, n)[:max_groups]
+    g_strand = jnp.where(valid, g_strand, -1)
+    strength = jnp.where(valid, wsum / jnp.maximum(count, 1), 0.0)
+    dropped = jnp.maximum(jnp.sum(start) - max_groups, 0)
+    return Groups(merged, tips, strength, count, g_strand, valid, dropped.astype(jnp.int32), marked)
+
+
+def link_groups(layout: HairLayout, groups: Groups, link_distance, enabled: bool = True) -> Links:
+    g = groups.position.shape[0]
+    right = jnp.asarray(layout.right)[jnp.maximum(groups.strand, 0)]
+    right = jnp.where(groups.valid, right, -2)
+    p = jax.lax.stop_gradient(groups.position)
+    dist = jnp.linalg.norm(p[:, None] - p[None, :], axis=-1)
+    cand = (groups.strand[None, :] == right[:, None]) & groups.valid[None, :] & (dist < link_distance)
+    cand = cand & enabled
+    succ = jnp.where(cand.any(axis=1), jnp.argmin(jnp.where(cand, dist, jnp.inf), axis=1), -1)
+    pred = jax.ops.segment_min(jnp.where(succ >= 0, jnp.arange(g), g), jnp.where(succ >= 0, succ, g), g + 1)[:g]
+    pred = jnp.where(pred < g, pred, -1)
+    rounds = int(np.ceil(np.log2(max(g, 2)))) + 1
+
+    def rank_along(nxt):
+        d = (nxt >= 0).astype(jnp.int32)
+        for _ in range(rounds):  # pointer jumping: log2(g) rounds rank every list
+            d = d + jnp.where(nxt >= 0, d[jnp.maximum(nxt, 0)], 0)
+            nxt = jnp.where(nxt >= 0, nxt[jnp.maximum(nxt, 0)], -1)
+        return jnp.minimum(d, g)
+
+    before, after = rank_along(pred), rank_along(succ)
+    return Links(succ, pred, before, before + after + 1)
+
+
+def strip_segments(groups: Groups, links: Links, camera: Camera, shading: ShadingParams, aa_px):
+    """One drawable segment per group: its link to the right, a lone strip for an unlinked
+    point, nothing for the last point of a strip (drawn by the link before it)."""
+    uv, z = camera.project(groups.position)
+    tip_uv, _ = camera.project(groups.position + 0.1 * groups.tip_direction)
+    tip2 = safe_normalize(tip_uv - uv, jnp.array([0.0, 1.0], uv.dtype))
+    hw = 0.5 * shading.strip_width * camera.pixel_scale(z)
+    linked = links.succ >= 0
+    lone = groups.valid & ~linked & (links.pred < 0)
+    s = jnp.maximum(links.succ, 0)
+    across = jnp.stack([-tip2[:, 1], tip2[:, 0]], axis=-1)  # screen perpendicular of the strand
+    half = 1.5 * hw[:, None] * across
+    a = jnp.where(linked[:, None], uv, uv - half)
+    b = jnp.where(linked[:, None], uv[s], uv + half)
+    tip_mean = safe_normalize(jnp.where(linked[:, None], tip2 + tip2[s], tip2), tip2)
+    d = b - a
+    n = safe_normalize(jnp.stack([-d[:, 1], d[:, 0]], axis=-1), tip2)
+    n = n * jnp.where(jnp.sum(n * tip_mean, axis=-1, keepdims=True) < 0, -1.0, 1.0)
+    draw = groups.valid & (linked | lone)
+    width = jnp.where(linked, 0.5 * (hw + hw[s]), hw)
+    strength = jnp.where(linked, 0.5 * (groups.strength + groups.strength[s]), groups.strength)
+    items = {
+        "ax": a[:, 0], "ay": a[:, 1], "bx": b[:, 0], "by": b[:, 1], "nx": n[:, 0], "ny": n[:, 1],
+        "hw": width, "zig": jnp.broadcast_to(shading.zigzag, width.shape),
+        "j": jnp.where(linked, links.rank, 0).astype(uv.dtype),
+        "links": jnp.where(linked, links.length - 1, 1).astype(uv.dtype),
+        "o": jnp.where(draw, strength, 0.0),
+        "z": jnp.where(linked, 0.5 * (z + z[s]), z),
+    }
+    reach = (width * (1.0 + shading.zigzag) + 2.0 * aa_px)[:, None]
+    ok = draw[:, None] & (items["z"] > 1e-3)[:, None]
+    lo = jnp.where(ok, jnp.minimum(a, b) - reach, FAR)
+    hi = jnp.where(ok, jnp.maximum(a, b) + reach, -FAR)
+    return items, lo, hi
+
+
+def zigzag_alpha(item: dict, pix: dict) -> Float[Array, "a p"]:
+    """Opacity of one strip segment: a band ``hw`` wide on the root side whose tip side has
+    triangular teeth ``zig * hw`` deep, tapered to points at the strip's two ends, hidden where
+    hair nearer than the strip covers the pixel."""
+    e = lambda k: item[k][:, None]  # noqa: E731
+    dx, dy = e("bx") - e("ax"), e("by") - e("ay")
+    length2 = jnp.maximum(dx * dx + dy * dy, 1e-6)
+    length = jnp.sqrt(length2)
+    rx, ry = pix["x"] - e("ax"), pix["y"] - e("ay")
+    u = (rx * dx + ry * dy) / length2
+    v = rx * e("nx") + ry * e("ny")
+    s = (e("j") + jnp.clip(u, 0.0, 1.0)) / e("links")  # position along the whole strip, 0..1
+    taper = jnp.sqrt(jnp.clip(4.0 * s * (1.0 - s), 0.0, 1.0) + 1e-6)
+    thick = e("hw") * taper
+    phase = u * TEETH_PER_LINK
+    tooth = 1.0 - jnp.abs(2.0 * (phase - jnp.floor(phase)) - 1.0)
+    aa = pix["aa"]
+    band = smoothstep01((v + thick) / aa + 0.5) * smoothstep01((thick * (1.0 + e("zig") * tooth) - v) / aa + 0.5)
+    along = smoothstep01((u * length + 0.5) / aa + 0.5) * smoothstep01(((1.0 - u) * length + 0.5) / aa + 0.5)
+    visible = smoothstep01((pix["zhair"] + pix["ztol"] - e("z")) / pix["zsoft"] + 0.5)
+    return e("o") * band * along * visible

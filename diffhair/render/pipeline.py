@@ -1,0 +1,272 @@
+"""The differentiable renderer: the paper's passes as one short pipeline (SPEC 2).
+
+    particles -> splats -> tile lists -> composite (reference ids, N.L, depth)
+              -> Sobel outline  |  toon ramp (deferred)  |  specular groups -> strips -> zigzag
+              -> composite: body, hair diffuse, highlight strips, outlines
+
+Draw order comes from :func:`diffhair.order.draw_order` on the host; everything else is one
+jitted function of (params, camera, sharpness, order) whose shapes are fixed by a
+:class:`RenderConfig`, so it compiles once per model and image size.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, replace
+from typing import NamedTuple
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from ..camera import Camera
+from ..model import HairLayout, HairParams, ShadingParams, particles, root_fade, simplex_vertices
+from ..order import draw_order
+from .highlight import link_groups, specular_groups, strip_segments, zigzag_alpha
+from .outline import sobel_outline
+from .shade import toon_ramp
+from .splat import FAR, Body, disc_alpha, project_splats
+from .tiles import TileGrid, bin_to_tiles, splat
+
+#: Distance between two reference identities (simplex vertices); divides the id channels so that
+#: a strand-to-strand edge responds like a hair-to-background edge.
+_ID_STEP = float(np.linalg.norm(simplex_vertices()[0] - simplex_vertices()[1]))
+
+
+class Sharpness(eqx.Module):
+    """How soft the renderer is: soft for fitting (wide edges carry gradients far), hard to
+    match the OpenGL render. All are arrays, so annealing never recompiles."""
+
+    aa_px: Float[Array, ""]  # splat and strip edge width, pixels
+    opacity: Float[Array, ""]  # splat opacity (< 1)
+    ramp: Float[Array, ""]  # toon-ramp step width in N.L
+    outline: Float[Array, ""]  # Sobel threshold step width
+    specular: Float[Array, ""]  # specular membership step width
+    occlusion: Float[Array, ""]  # depth-test step width, world units
+
+    @staticmethod
+    def of(s: float) -> "Sharpness":
+        """Interpolate (geometrically) from soft (s=0) to hard (s=1)."""
+        soft = dict(aa_px=2.5, opacity=0.9, ramp=0.2, outline=0.4, specular=0.08, occlusion=0.15)
+        hard = dict(aa_px=0.7, opacity=0.99, ramp=0.02, outline=0.08, specular=0.005, occlusion=0.02)
+        mix = {k: soft[k] ** (1 - s) * hard[k] ** s for k in soft}
+        mix["opacity"] = soft["opacity"] + s * (hard["opacity"] - soft["opacity"])
+        return Sharpness(**{k: jnp.asarray(v, jnp.float32) for k, v in mix.items()})
+
+    @staticmethod
+    def soft() -> "Sharpness":
+        return Sharpness.of(0.0)
+
+    @staticmethod
+    def hard() -> "Sharpness":
+        return Sharpness.of(1.0)
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    """Static sizes: the image and the bounded tile scheme (see :mod:`diffhair.render.tiles`).
+    :meth:`Renderer.plan` fits them to a view."""
+
+    width: int
+    height: int
+    chunk: int = 16  # splats per row
+    max_rows: int = 2048
+    max_tiles: int = 1024  # tiles with any splat
+    max_chunks: int = 12  # rows per tile: at most max_chunks * chunk splats over one tile
+    span: int = 6  # tiles a splat may cover per axis
+    max_groups: int = 256  # merged specular points
+    strip_chunk: int = 4
+    strip_max_rows: int = 256
+    strip_max_tiles: int = 256
+    strip_max_chunks: int = 4
+    strip_span: int = 16
+    link: bool = True  # link merged points into strips (off: each is a lone highlight)
+
+
+class Layers(NamedTuple):
+    composite: Float[Array, "h w 4"]  # straight RGBA
+    hair: Float[Array, "h w 4"]  # the composite's colour, alpha = visible hair coverage
+    coverage: Float[Array, "h w"]
+    outline: Float[Array, "h w"]  # 1 = ink
+    highlight: Float[Array, "h w"]  # 1 = highlight
+    diffuse: Float[Array, "h w 3"]  # toon tones of the hair
+    depth: Float[Array, "h w"]  # camera depth of the hair, 0 where none
+    reference: Float[Array, "h w 6"]  # faded ids (4), hair coverage, visible body
+    stats: dict
+
+
+def _splat_features(layout: HairLayout, parts, shading: ShadingParams, z) -> Float[Array, "n 6"]:
+    ids = jnp.asarray(layout.ids / _ID_STEP, parts.position.dtype)[layout.strand]
+    faded = ids * root_fade(parts.t)[:, None]
+    ndotl = parts.normal @ shading.light_direction
+    return jnp.concatenate([faded, ndotl[:, None], z[:, None]], axis=1)
+
+
+def _hair_bins(layout, config, parts, camera, sharp, order):
+    items, lo, hi = project_splats(parts, camera, sharp.opacity, sharp.aa_px)
+    front_to_back = jnp.asarray(order, jnp.int32)[::-1]
+    bins = bin_to_tiles(lo, hi, front_to_back, TileGrid(config.width, config.height), chunk=config.chunk,
+                        max_rows=config.max_rows, max_tiles=config.max_tiles, max_chunks=config.max_chunks,
+                        span=config.span)
+    return items, bins
+
+
+def _strip_bins(layout, config, parts, shading, camera, sharp):
+    groups = specular_groups(layout, parts, shading, sharp.specular, config.max_groups)
+    links = link_groups(layout, groups, shading.link_distance, config.link)
+    items, lo, hi = strip_segments(groups, links, camera, shading, sharp.aa_px)
+    bins = bin_to_tiles(lo, hi, jnp.arange(config.max_groups, dtype=jnp.int32),
+                        TileGrid(config.width, config.height), chunk=config.strip_chunk,
+                        max_rows=config.strip_max_rows, max_tiles=config.strip_max_tiles,
+                        max_chunks=config.strip_max_chunks, span=config.strip_span)
+    return groups, links, items, bins
+
+
+def render_layers(layout: HairLayout, config: RenderConfig, hair: HairParams, shading: ShadingParams,
+                  camera: Camera, sharp: Sharpness, order) -> Layers:
+    """All layers of one view. ``order``: particle indices back to front (host-computed)."""
+    grid = TileGrid(config.width, config.height)
+    parts = particles(layout, hair)
+    dtype = parts.position.dtype
+
+    # Body (head sphere): coverage, depth and cel tone per pixel.
+    body_cov, body_depth, body_normal = Body.maps(camera, layout.head_center, layout.head_radius, sharp.aa_px)
+    skin = toon_ramp(body_normal @ shading.light_direction, shading.skin_thresholds, shading.skin_colors, sharp.ramp)
+
+    # Passes 1 and 2 share one composite: reference identities, N.L (deferred diffuse), depth.
+    items, bins = _hair_bins(layout, config, parts, camera, sharp, order)
+    feats = _splat_features(layout, parts, shading, items["z"])
+    sums, trans = splat(disc_alpha, items, feats, bins, grid, {"zbody": body_depth, "body": body_cov},
+                        {"aa": sharp.aa_px, "zsoft": sharp.occlusion})
+    coverage = 1.0 - trans
+    has = coverage > 1e-4
+    inv = jnp.where(has, 1.0 / jnp.where(has, coverage, 1.0), 0.0)
+    ndotl = sums[4] * inv
+    depth = sums[5] * inv
+    diffuse = toon_ramp(ndotl, shading.hair_thresholds, shading.hair_colors, sharp.ramp)
+
+    # Silhouettes: Sobel on the soft reference buffer.
+    body_visible = body_cov * (1.0 - coverage)
+    reference = jnp.concatenate([jnp.moveaxis(sums[:4], 0, -1), coverage[..., None], body_visible[..., None]], -1)
+    ink = sobel_outline(reference, shading.outline_threshold, sharp.outline)
+
+    # Pass 3: specular groups -> linked strips -> zigzag texture, on the hair only.
+    groups, links, s_items, s_bins = _strip_bins(layout, config, parts, shading, camera, sharp)
+    zhair = jax.lax.stop_gradient(jnp.where(coverage > 0.5, depth, FAR))
+    _, s_trans = splat(zigzag_alpha, s_items, jnp.ones((config.max_groups, 1), dtype), s_bins, grid,
+                       {"zhair": zhair}, {"aa": sharp.aa_px, "zsoft": sharp.occlusion,
+                                          "ztol": jnp.asarray(0.25 * layout.head_radius, dtype)})
+    highlight = (1.0 - s_trans) * coverage
+
+    # Composite, premultiplied: body, hair diffuse, highlight strips, outlines on top.
+    rgb = skin * body_cov[..., None]
+    alpha = body_cov
+    rgb, alpha = _over(diffuse, coverage, rgb, alpha)
+    spec_rgb = jnp.broadcast_to(shading.spec_color * shading.light_color, rgb.shape)
+    rgb, alpha = _over(spec_rgb, highlight, rgb, alpha)
+    rgb, alpha = _over(jnp.broadcast_to(shading.outline_color, rgb.shape), ink, rgb, alpha)
+    straight = rgb / jnp.maximum(alpha, 1e-6)[..., None]
+    comp = jnp.concatenate([straight, alpha[..., None]], axis=-1)
+    hair_layer = jnp.concatenate([straight, coverage[..., None]], axis=-1)
+
+    stats = {
+        "dropped_splats": bins.dropped_items, "dropped_tiles": bins.dropped_tiles,
+        "clipped_splats": bins.clipped_items, "max_tile_count": bins.max_count, "tile_pairs": bins.pairs,
+        "rows_used": bins.rows_used, "active_tiles": bins.active,
+        "dropped_strip_segments": s_bins.dropped_items + s_bins.clipped_items,
+        "dropped_strip_tiles": s_bins.dropped_tiles, "dropped_groups": groups.dropped,
+        "groups": jnp.sum(groups.valid), "links": jnp.sum(links.succ >= 0),
+    }
+    return Layers(comp, hair_layer, coverage, ink, highlight, diffuse, depth, reference, stats)
+
+
+def probe_sizes(layout: HairLayout, config: RenderConfig, hair: HairParams, shading: ShadingParams,
+                camera: Camera, sharp: Sharpness, order) -> dict:
+    """The static sizes one view needs (binning only, no compositing)."""
+    parts = particles(layout, hair)
+    _, bins = _hair_bins(layout, config, parts, camera, sharp, order)
+    groups, _, _, s_bins = _strip_bins(layout, config, parts, shading, camera, sharp)
+    return {"rows": bins.rows_used, "tiles": bins.active, "max_count": bins.max_count,
+            "clipped": bins.clipped_items, "groups": jnp.sum(groups.valid) + groups.dropped,
+            "strip_rows": s_bins.rows_used, "strip_tiles": s_bins.active, "strip_max_count": s_bins.max_count,
+            "strip_clipped": s_bins.clipped_items}
+
+
+def _tile_pixels(grid: TileGrid, tiles, dtype) -> dict:
+    x, y = grid.tile_pixels(tiles)
+    return {"x": x.astype(dtype), "y": y.astype(dtype)}
+
+
+def _over(src_rgb, src_a, dst_rgb, dst_a):
+    a = src_a[..., None]
+    return src_rgb * a + dst_rgb * (1.0 - a), src_a + dst_a * (1.0 - src_a)
+
+
+OVERFLOW_KEYS = ("dropped_splats", "clipped_splats", "dropped_strip_segments", "dropped_groups")
+
+
+def overflow(stats: dict) -> int:
+    """Total contributions dropped by any capacity (must be 0 for a faithful render)."""
+    return int(sum(int(stats[k]) for k in OVERFLOW_KEYS))
+
+
+class Renderer:
+    """Renders one model at one image size: plans the capacities from a first view, compiles
+    once, computes the draw order on the host for every call, and warns on any overflow."""
+
+    def __init__(self, layout: HairLayout, width: int, height: int, *, config: RenderConfig | None = None,
+                 link: bool = True):
+        self.layout = layout
+        self.config = config or RenderConfig(width, height, link=link)
+        self._planned = config is not None
+        self._render = jax.jit(render_layers, static_argnums=(0, 1))
+        self._particles = jax.jit(particles, static_argnums=0)
+
+    def order(self, hair: HairParams, camera: Camera) -> np.ndarray:
+        pos = np.asarray(self._particles(self.layout, hair).position)
+        return draw_order(self.layout, pos, np.asarray(camera.eye)).astype(np.int32)
+
+    def plan(self, hair: HairParams, shading: ShadingParams, camera: Camera, sharp: Sharpness,
+             headroom: float = 1.2) -> RenderConfig:
+        """Static sizes that fit this view with ``headroom`` to spare (for views and fits nearby)."""
+        c = self.config
+        n_tiles = TileGrid(c.width, c.height).n_tiles
+        roomy = replace(c, max_rows=1, max_tiles=n_tiles, max_chunks=-(-self.layout.n_particles // c.chunk),
+                        span=max(c.span, self._span_needed(hair, camera, sharp)),
+                        max_groups=max(64, 4 * self.layout.n_strands), strip_max_rows=1, strip_max_tiles=n_tiles,
+                        strip_max_chunks=-(-max(64, 4 * self.layout.n_strands) // c.strip_chunk))
+        probe = jax.jit(probe_sizes, static_argnums=(0, 1))
+        st = {k: int(v) for k, v in probe(self.layout, roomy, hair, shading, camera, sharp,
+                                          self.order(hair, camera)).items()}
+        up = lambda x, m=1: int(m * math.ceil(max(x, 1) * headroom / m))  # noqa: E731
+        return replace(c, max_rows=up(st["rows"], 16), max_tiles=min(up(st["tiles"], 16), n_tiles),
+                       max_chunks=-(-up(st["max_count"]) // c.chunk), span=roomy.span + 1,
+                       max_groups=up(st["groups"], 16), strip_max_rows=up(st["strip_rows"], 8),
+                       strip_max_tiles=min(up(st["strip_tiles"], 8), n_tiles),
+                       strip_max_chunks=-(-up(st["strip_max_count"]) // c.strip_chunk))
+
+    def _span_needed(self, hair, camera, sharp) -> int:
+        parts = self._particles(self.layout, hair)
+        _, lo, hi = project_splats(parts, camera, sharp.opacity, sharp.aa_px)
+        ext = np.asarray(hi - lo)
+        ext = ext[np.all(ext > 0, axis=1)]
+        return int(np.ceil(ext.max() / 8.0)) + 1 if len(ext) else 2
+
+    def __call__(self, hair: HairParams, shading: ShadingParams, camera: Camera,
+                 sharp: Sharpness | None = None, order: np.ndarray | None = None) -> Layers:
+        sharp = Sharpness.hard() if sharp is None else sharp
+        if not self._planned:
+            self.config = self.plan(hair, shading, camera, sharp)
+            self._planned = True
+        if order is None:
+            order = self.order(hair, camera)
+        layers = self._render(self.layout, self.config, hair, shading, camera, sharp, order)
+        dropped = overflow(layers.stats)
+        if dropped:
+            warnings.warn(f"diffhair renderer: {dropped} contributions dropped by tile capacities "
+                          f"({ {k: int(layers.stats[k]) for k in OVERFLOW_KEYS} }); raise RenderConfig capacities",
+                          RuntimeWarning, stacklevel=2)
+        return layers

@@ -1,0 +1,44 @@
+"""Toon shading (paper 3.4): the ramp for diffuse tones and the specular term of 3.4.2."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from ..model import safe_normalize
+
+
+def smoothstep01(x):
+    """3x^2 - 2x^3 on [0, 1], clamped outside: a C1 step from 0 to 1."""
+    x = jnp.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def toon_ramp(ndotl: Float[Array, "*s"], thresholds: Float[Array, "k"], colors: Float[Array, "k+1 3"],
+              softness) -> Float[Array, "*s 3"]:
+    """Flat tones: colour i where thresholds[i-1] <= N.L < thresholds[i], each boundary a
+    smooth step ``softness`` wide in N.L (hard when it is small).
+
+    Applied per pixel to the composited N.L (deferred shading), which is the fix for the paper's
+    figure-10 artefact: stepping each billboard and then painting them gives particle-shaped
+    bands, stepping the blended N.L gives clean tone regions.
+    """
+    steps = smoothstep01((ndotl[..., None] - thresholds) / softness + 0.5)  # (..., k)
+    deltas = colors[1:] - colors[:-1]
+    return colors[0] + jnp.einsum("...k,kc->...c", steps, deltas)
+
+
+def specular_term(normal, tangent, light_dir, *, ks, weight, shininess) -> Float[Array, "n"]:
+    """K_s max(L.W, 0)^shininess with W = normalize(N w + normalize(T) (1 - w)) (SPEC 1): the
+    tangent is unit, so particle spacing does not move the highlight. The light colour is
+    applied where the strips are drawn."""
+    w = safe_normalize(normal * weight + tangent * (1.0 - weight), normal)
+    ldotw = jnp.sum(w * light_dir, axis=-1)
+    base = jnp.maximum(ldotw, 1e-6)
+    return ks * jnp.where(ldotw > 1e-6, jnp.power(base, shininess), 0.0)
+
+
+def soft_membership(spec, threshold, softness):
+    """Smooth 'passes the threshold' in [0, 1], so threshold, weight and shininess get gradients."""
+    return jax.nn.sigmoid((spec - threshold) / softness)

@@ -1,0 +1,323 @@
+"""Tiled soft-splat compositing with bounded memory.
+
+Three primitives:
+
+* :func:`bin_to_tiles` assigns items (splat or strip footprints, given as pixel bounding boxes)
+  to 8x8-pixel tiles, front-most first, and cuts each tile's list into fixed-size chunks. It
+  works like gsplat's intersection sort: each item emits at most ``span x span`` (tile, item)
+  keys and one sort groups them by tile, so memory is O(items * span^2 + rows * chunk * 64),
+  never items x pixels. Whatever the static sizes cannot hold is counted, never lost silently.
+* :func:`composite` blends each tile's list front to back (``C += T a f``, ``T *= 1 - a``) as a
+  ``lax.scan`` over list slots, with a hand-written backward pass: a second scan from the back
+  that carries the colour composited behind each slot, so the gradient needs no division by
+  ``1 - a`` and no stored per-pair alpha.
+* :func:`splat` runs the compositor over the chunks and joins each tile's chunks into images.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import partial
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float, Int
+
+TILE = 8
+
+
+@dataclass(frozen=True)
+class TileGrid:
+    width: int
+    height: int
+    tile: int = TILE
+
+    @property
+    def nx(self) -> int:
+        return -(-self.width // self.tile)
+
+    @property
+    def ny(self) -> int:
+        return -(-self.height // self.tile)
+
+    @property
+    def n_tiles(self) -> int:
+        return self.nx * self.ny
+
+    @property
+    def pixels_per_tile(self) -> int:
+        return self.tile * self.tile
+
+    def tile_pixels(self, tiles: Int[Array, "a"]) -> tuple[Float[Array, "a p"], Float[Array, "a p"]]:
+        """Pixel-centre coordinates (x, y) of every pixel of the given tiles."""
+        p = np.arange(self.pixels_per_tile)
+        x0 = (tiles % self.nx) * self.tile
+        y0 = (tiles // self.nx) * self.tile
+        x = x0[:, None] + (p % self.tile)[None, :] + 0.5
+        y = y0[:, None] + (p // self.tile)[None, :] + 0.5
+        return x.astype(jnp.float32), y.astype(jnp.float32)
+
+    def gather(self, image: Float[Array, "h w *c"], tiles: Int[Array, "a"]) -> Float[Array, "a p *c"]:
+        """Per-tile pixels of a full-size image (pixels past the image edge read its border)."""
+        x, y = self.tile_pixels(tiles)
+        xi = jnp.clip(x.astype(jnp.int32), 0, self.width - 1)
+        yi = jnp.clip(y.astype(jnp.int32), 0, self.height - 1)
+        return image[yi, xi]
+
+    def scatter(self, values: Float[Array, "a p"], tiles: Int[Array, "a"], fill: float) -> Float[Array, "h w"]:
+        """Assemble per-tile values into a full image; tiles not listed get ``fill``."""
+        t, p = self.tile, self.pixels_per_tile
+        grid = jnp.full((self.ny * t, self.nx * t), fill, values.dtype)
+        x0 = (tiles % self.nx) * t
+        y0 = (tiles // self.nx) * t
+        x = x0[:, None] + (np.arange(p) % t)[None, :]
+        y = y0[:, None] + (np.arange(p) // t)[None, :]
+        # Unused list entries (tile -1) are sent past the grid and dropped.
+        y = jnp.where(tiles[:, None] >= 0, y, self.ny * t)
+        grid = grid.at[y, x].set(values, mode="drop")
+        return grid[: self.height, : self.width]
+
+
+class Bins(NamedTuple):
+    """Tile lists cut into fixed-size chunks ("rows"): a tile with c items owns ceil(c / chunk)
+    consecutive rows, front chunk first. Rows are what the compositor blends; the chunks of a
+    tile are joined afterwards (blending is associative), so padding costs at most one partial
+    chunk per tile instead of every tile padded to the fullest one."""
+
+    tiles: Int[Array, "a"]  # active tile ids, -1 past the last
+    row_items: Int[Array, "m k"]  # item ids front to back, -1 for empty slots
+    row_tile: Int[Array, "m"]  # tile of each row, -1 for unused rows
+    tile_rows: Int[Array, "a j"]  # rows of each active tile front to back, -1 past its last
+    row_tile_slot: Int[Array, "m"]  # each row's place a * j + chunk in tile_rows, -1 if unlisted
+    dropped_items: Int[Array, ""]  # (tile, item) pairs that found no row
+    dropped_tiles: Int[Array, ""]  # active tiles over max_tiles
+    clipped_items: Int[Array, ""]  # items whose footprint spans more than span x span tiles
+    max_count: Int[Array, ""]  # the fullest tile's item count
+    pairs: Int[Array, ""]  # (tile, item) pairs
+    rows_used: Int[Array, ""]  # rows needed (may exceed max_rows)
+    active: Int[Array, ""]  # tiles with any item
+
+
+def bin_to_tiles(lo: Float[Array, "n 2"], hi: Float[Array, "n 2"], front_to_back: Int[Array, "n"],
+                 grid: TileGrid, *, chunk: int, max_rows: int, max_tiles: int, max_chunks: int,
+                 span: int) -> Bins:
+    """Chunked tile lists for items with pixel bounding boxes [lo, hi], ``front_to_back`` giving
+    the item ids nearest first. Items with an empty box (hi < lo) take no tile. Whatever does not
+    fit the static sizes is counted, never silently lost."""
+    n = lo.shape[0]
+    lo, hi = jax.lax.stop_gradient(lo), jax.lax.stop_gradient(hi)
+    t = grid.tile
+    tlo = jnp.maximum(jnp.floor(lo / t).astype(jnp.int32), 0)
+    thi = jnp.minimum(jnp.floor(hi / t).astype(jnp.int32), jnp.array([grid.nx - 1, grid.ny - 1]))
+    ext = thi - tlo + 1  # tiles covered on each axis (<= 0: off screen or empty)
+    clipped = jnp.sum(jnp.any(ext > span, axis=1) & jnp.all(ext > 0, axis=1))
+    rank = jnp.zeros(n, jnp.int32).at[front_to_back].set(jnp.arange(n, dtype=jnp.int32))
+    off = np.arange(span * span)
+    ox, oy = off % span, off // span
+    valid = (ox[None, :] < ext[:, :1]) & (oy[None, :] < ext[:, 1:])
+    tile_id = (tlo[:, 1:] + oy[None, :]) * grid.nx + tlo[:, :1] + ox[None, :]
+    keys = jnp.sort(jnp.where(valid, tile_id * n + rank[:, None], grid.n_tiles * n).reshape(-1))
+    item = front_to_back[jnp.minimum(keys % n, n - 1)]
+    bounds = jnp.searchsorted(keys // n, jnp.arange(grid.n_tiles + 1, dtype=keys.dtype))
+    start, count = bounds[:-1], bounds[1:] - bounds[:-1]
+
+    # Only listed tiles get rows; a tile keeps at most max_chunks chunks.
+    tiles = jnp.nonzero(count > 0, size=max_tiles, fill_value=-1)[0].astype(jnp.int32)
+    listed = jnp.zeros(grid.n_tiles, bool).at[tiles].set(True, mode="drop")
+    kept = jnp.where(listed, jnp.minimum(count, max_chunks * chunk), 0)
+    chunks = -(-kept // chunk)
+    row0 = jnp.cumsum(chunks) - chunks  # tile t owns rows [row0[t], row0[t] + chunks[t])
+    rows_used = jnp.sum(chunks)
+    r = jnp.arange(max_rows)
+    row_tile = jnp.clip(jnp.searchsorted(row0 + chunks, r, side="right"), 0, grid.n_tiles - 1)
+    row_tile = jnp.where(r < rows_used, row_tile, -1)
+    tsafe = jnp.maximum(row_tile, 0)
+    pos = (r - row0[tsafe])[:, None] * chunk + np.arange(chunk)[None, :]
+    ok = (row_tile[:, None] >= 0) & (pos < kept[tsafe][:, None])
+    row_items = jnp.where(ok, item[jnp.minimum(start[tsafe][:, None] + pos, item.shape[0] - 1)], -1)
+
+    tt = jnp.maximum(tiles, 0)
+    jj = np.arange(max_chunks)[None, :]
+    tile_rows = row0[tt][:, None] + jj
+    tile_rows = jnp.where((tiles[:, None] >= 0) & (jj < chunks[tt][:, None]) & (tile_rows < max_rows), tile_rows, -1)
+    tile_pos = jnp.full(grid.n_tiles, -1, jnp.int32).at[tiles].set(jnp.arange(max_tiles, dtype=jnp.int32), mode="drop")
+    row_slot = jnp.where(row_tile >= 0, tile_pos[tsafe] * max_chunks + (r - row0[tsafe]), -1)
+    row_slot = jnp.where(tile_pos[tsafe] >= 0, row_slot, -1)
+    # Pairs that no row holds: past a tile's max_chunks, in unlisted tiles, or in rows past max_rows.
+    in_rows = jnp.sum(jnp.where(row_items >= 0, 1, 0))
+    dropped = jnp.sum(count) - in_rows
+    active = jnp.sum(count > 0)
+    i32 = lambda x: jnp.asarray(x, jnp.int32)  # noqa: E731
+    return Bins(tiles, i32(row_items), i32(row_tile), i32(tile_rows), i32(row_slot), i32(dropped),
+                i32(jnp.maximum(active - max_tiles, 0)), i32(clipped), i32(jnp.max(count)),
+                i32(jnp.sum(count)), i32(rows_used), i32(active))
+
+
+def splat(alpha_fn: "AlphaFn", items: dict, features: Float[Array, "n f"], bins: Bins, grid: TileGrid,
+          maps: dict, consts: dict) -> tuple[Float[Array, "f h w"], Float[Array, "h w"]]:
+    """Blend every tile's items into full images: premultiplied feature sums (f, h, w) and the
+    transmittance left (h, w). ``maps`` are per-pixel constant images (h, w) that ``alpha_fn``
+    reads by name, ``consts`` scalar constants."""
+    x, y = grid.tile_pixels(bins.row_tile)
+    dtype = features.dtype
+    pix = {"x": x.astype(dtype), "y": y.astype(dtype)}
+    pix.update({k: grid.gather(v, bins.row_tile) for k, v in maps.items()})
+    pix.update(consts)
+    color, trans = composite(alpha_fn, items, features, bins.row_items, pix)  # (f, m, p), (m, p)
+    c_tile, t_tile = join_chunks(jnp.moveaxis(color, 1, 0), trans, bins.tile_rows, bins.row_tile_slot)
+    images = jnp.stack([grid.scatter(c_tile[:, i], bins.tiles, 0.0) for i in range(c_tile.shape[1])])
+    return images, grid.scatter(t_tile, bins.tiles, 1.0)
+
+
+@jax.custom_vjp
+def join_chunks(color: Float[Array, "m f p"], trans: Float[Array, "m p"], tile_rows: Int[Array, "a j"],
+                row_slot: Int[Array, "m"]) -> tuple[Float[Array, "a f p"], Float[Array, "a p"]]:
+    """Join each tile's chunk composites front to back: C = C_0 + T_0 (C_1 + T_1 (...)),
+    T = T_0 T_1 ... ``row_slot[r]`` is row r's place ``a * j_max + j`` in ``tile_rows``.
+
+    Written with gathers only, forward and backward: autodiff would transpose the gathers into
+    scatter-adds, which are slow on the CPU.
+    """
+    return _join_fwd(color, trans, tile_rows, row_slot)[0]
+
+
+def _join_fwd(color, trans, tile_rows, row_slot):
+    rows = jnp.maximum(tile_rows, 0)
+    has = tile_rows >= 0
+    acc_c = jnp.zeros(rows.shape[:1] + color.shape[1:], color.dtype)
+    acc_t = jnp.ones(rows.shape[:1] + trans.shape[1:], trans.dtype)
+    prefix = []  # transmittance in front of each chunk
+    for j in range(rows.shape[1]):
+        prefix.append(acc_t)
+        acc_c = acc_c + acc_t[:, None] * jnp.where(has[:, j, None, None], color[rows[:, j]], 0.0)
+        acc_t = acc_t * jnp.where(has[:, j, None], trans[rows[:, j]], 1.0)
+    return (acc_c, acc_t), (color, trans, tile_rows, row_slot, jnp.stack(prefix, axis=1))
+
+
+def _join_bwd(res, cot):
+    color, trans, tile_rows, row_slot, prefix = res  # prefix (a, j, p)
+    g_c, g_t = cot  # (a, f, p), (a, p)
+    rows = jnp.maximum(tile_rows, 0)
+    has = tile_rows >= 0
+    a, j_max = rows.shape
+    # Walk back over chunks: behind = colour composited behind chunk j, suffix = T behind it.
+    behind = jnp.zeros_like(g_c)
+    suffix = jnp.ones_like(g_t)
+    d_trans = []
+    for j in reversed(range(j_max)):
+        c_j = jnp.where(has[:, j, None, None], color[rows[:, j]], 0.0)
+        t_j = jnp.where(has[:, j, None], trans[rows[:, j]], 1.0)
+        # dC/dT_j = prefix_j * behind_j; dT/dT_j = prefix_j * suffix_j
+        d_trans.append(prefix[:, j] * (jnp.sum(g_c * behind, axis=1) + g_t * suffix))
+        behind = c_j + t_j[:, None] * behind
+        suffix = t_j * suffix
+    d_trans = jnp.stack(d_trans[::-1], axis=1)  # (a, j, p)
+    slot = jnp.maximum(row_slot, 0)
+    live = (row_slot >= 0)[:, None]
+    tile_of_row = slot // j_max
+    pre = prefix.reshape(a * j_max, -1)[slot]  # (m, p)
+    g_color = jnp.where(live[:, None], pre[:, None] * g_c[tile_of_row], 0.0)
+    g_trans = jnp.where(live, d_trans.reshape(a * j_max, -1)[slot], 0.0)
+    return g_color, g_trans, None, None
+
+
+join_chunks.defvjp(_join_fwd, _join_bwd)
+
+
+AlphaFn = Callable[[dict, dict], Float[Array, "a p"]]
+
+
+def _gather_slots(items: dict, features, lists):
+    idx = jnp.maximum(lists, 0).T  # (k, a)
+    valid = (lists >= 0).T
+    g = jax.tree_util.tree_map(lambda x: x[idx], items)
+    # Channels first: XLA on the CPU vectorises (f, a, p) planes far better than a minor axis of 6.
+    return g, jnp.transpose(features[idx], (0, 2, 1)), valid
+
+
+@partial(jax.custom_vjp, nondiff_argnums=(0,))
+def _composite(alpha_fn, items, features, lists, pixels):
+    return _forward_scan(alpha_fn, items, features, lists, pixels, keep=False)[:2]
+
+
+def composite(alpha_fn: AlphaFn, items: dict, features: Float[Array, "n f"], lists: Int[Array, "a k"],
+              pixels: dict) -> tuple[Float[Array, "f a p"], Float[Array, "a p"]]:
+    """Front-to-back composite of each tile's list.
+
+    ``alpha_fn(item, pixels)`` gives the opacity of one list slot over all tiles' pixels, from
+    ``item`` (each leaf of ``items`` gathered to shape (a, ...)) and per-tile pixel constants.
+    It may carry a hand-written ``alpha_fn.pullback(item, pixels, g_alpha) -> (alpha, g_item)``
+    for the backward pass; otherwise ``jax.vjp`` differentiates it.
+    Returns the premultiplied feature sums, channels first (f, a, p), and the transmittance left
+    (a, p), so coverage is ``1 - T``. Differentiable in ``items`` and ``features``; ``pixels``
+    are constants.
+    """
+    return _composite(alpha_fn, items, features, lists, pixels)
+
+
+def _composite_fwd(alpha_fn, items, features, lists, pixels):
+    color, trans, trans_before = _forward_scan(alpha_fn, items, features, lists, pixels, keep=True)
+    return (color, trans), (items, features, lists, pixels, trans_before)
+
+
+def _forward_scan(alpha_fn, items, features, lists, pixels, keep: bool):
+    """The blend; with ``keep`` it also stacks each slot's incoming transmittance for the
+    backward pass (bounded: capacity x tiles x 64 floats)."""
+    a, p = lists.shape[0], pixels["x"].shape[1]
+    f = features.shape[1]
+    slots, feats, valid = _gather_slots(items, features, lists)
+
+    def step(carry, xs):
+        trans, color = carry
+        item, feat, ok = xs
+        alpha = jnp.where(ok[:, None], alpha_fn(item, pixels), 0.0)
+        weight = trans * alpha
+        color = color + weight[None] * feat[:, :, None]
+        return (trans - weight, color), (trans if keep else None)
+
+    dtype = features.dtype
+    init = (jnp.ones((a, p), dtype), jnp.zeros((f, a, p), dtype))
+    (trans, color), trans_before = jax.lax.scan(step, init, (slots, feats, valid))
+    return color, trans, trans_before
+
+
+def _composite_bwd(alpha_fn, res, cot):
+    items, features, lists, pixels, trans_before = res
+    g_color, g_trans = cot
+    slots, feats, valid = _gather_slots(items, features, lists)
+
+    # behind: the cotangent-weighted colour composited behind the current slot, starting with
+    # the transmittance's own cotangent (the background). d out / d alpha_k = T_k (e_k - behind_k).
+    pullback = getattr(alpha_fn, "pullback", None)
+
+    def step(behind, xs):
+        item, feat, ok, trans = xs
+        e = jnp.sum(g_color * feat[:, :, None], axis=0)
+        if pullback is None:
+            alpha, pull = jax.vjp(lambda it: alpha_fn(it, pixels), item)
+            alpha = jnp.where(ok[:, None], alpha, 0.0)
+            g_alpha = jnp.where(ok[:, None], trans * (e - behind), 0.0)
+            (g_item,) = pull(g_alpha)
+        else:  # a hand-written alpha'; masked slots get g_alpha = 0 and so no gradient
+            alpha, g_item = pullback(item, pixels, trans * (e - behind))
+            alpha = jnp.where(ok[:, None], alpha, 0.0)
+        g_feat = jnp.sum((trans * alpha)[None] * g_color, axis=2)  # (f, a)
+        return alpha * e + (1.0 - alpha) * behind, (g_item, g_feat)
+
+    _, (g_slots, g_feats) = jax.lax.scan(step, g_trans, (slots, feats, valid, trans_before), reverse=True)
+    idx = jnp.maximum(lists, 0).T
+    vmask = valid.astype(features.dtype)
+
+    def scatter(x, g):
+        m = vmask.reshape(vmask.shape + (1,) * (g.ndim - 2))
+        return jnp.zeros_like(x).at[idx].add(g * m)
+
+    g_items = jax.tree_util.tree_map(scatter, items, g_slots)
+    g_features = scatter(features, jnp.transpose(g_feats, (0, 2, 1)))
+    g_pixels = jax.tree_util.tree_map(jnp.zeros_like, pixels)
+    return g_items, g_features, None, g_pixels
+
+
+_composite.defvjp(_composite_fwd, _composite_bwd)
