@@ -99,6 +99,7 @@ def head_camera(
     yaw_deg: float = 0.0,
     pitch_deg: float = 0.0,
     distance: float = DEFAULT_DISTANCE,
+    dtype=jnp.float32,
 ) -> Camera:
     """A camera orbiting the head (yaw about +y, pitch about the camera's x axis) whose image of
     the head sphere fills ``head_box``.
@@ -118,6 +119,5 @@ def head_camera(
     k = np.sqrt(d * d - head_radius**2) / head_radius
     focal = np.array([(x1 - x0) / 2 * k, (y1 - y0) / 2 * k])
     principal = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
-    f32 = jnp.float32
-    return Camera(jnp.asarray(rot, f32), jnp.asarray(eye, f32), jnp.asarray(focal, f32),
-                  jnp.asarray(principal, f32), int(width), int(height))
+    return Camera(jnp.asarray(rot, dtype), jnp.asarray(eye, dtype), jnp.asarray(focal, dtype),
+                  jnp.asarray(principal, dtype), int(width), int(height))

@@ -7,6 +7,8 @@ in the order it returns. Gradients never flow through it.
 
 from __future__ import annotations
 
+import heapq
+
 import numpy as np
 
 from .model import HairLayout
@@ -90,8 +92,19 @@ def draw_order(layout: HairLayout, positions: np.ndarray, eye: np.ndarray,
         if np.all(steps >= -1e-9) or np.all(steps <= 1e-9):  # monotone: the common, fast case
             out.append(np.arange(a + n - 1, a - 1, -1) if ds[0] <= ds[-1] else np.arange(a, a + n))
         else:
-            out.extend(a + p for p in monotone_pieces(ds, tol))
+            out.append(a + merge_far_to_near(monotone_pieces(ds, tol), ds))
     return np.concatenate(out)
+
+
+def merge_far_to_near(pieces: list[np.ndarray], distance: np.ndarray) -> np.ndarray:
+    """Interleave a twisted strand's pieces by eye distance, each piece keeping its own order.
+
+    Drawing the pieces one after another (the paper's suggestion taken literally) still paints
+    the far end of a later piece over the near end of an earlier one where they meet at the
+    turn; merging the far-to-near runs draws every particle after all farther ones.
+    """
+    runs = [[(-distance[i], k, i) for i in p] for k, p in enumerate(pieces)]
+    return np.array([i for _, _, i in heapq.merge(*runs)], dtype=np.int64)
 
 
 def split_count(layout: HairLayout, positions: np.ndarray, eye: np.ndarray, tolerance: float | None = None) -> int:

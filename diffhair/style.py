@@ -50,7 +50,7 @@ class Specular:
     threshold: float = 0.5
     merge_distance: float = 0.35  # links between marked points farther apart than this are cut
     link_distance: float = 0.9  # merged points of neighbouring strands closer than this are linked
-    strip_width: float = 0.2  # world units, across the strip
+    strip_width: float = 0.25  # world units, across the strip
     zigzag: float = 1.0  # tooth depth as a fraction of the strip width
     color: tuple[float, float, float] = (1.0, 1.0, 1.0)
 

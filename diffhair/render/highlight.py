@@ -117,7 +117,7 @@ def strip_segments(groups: Groups, links: Links, camera: Camera, shading: Shadin
     lone = groups.valid & ~linked & (links.pred < 0)
     s = jnp.maximum(links.succ, 0)
     across = jnp.stack([-tip2[:, 1], tip2[:, 0]], axis=-1)  # screen perpendicular of the strand
-    half = 1.5 * hw[:, None] * across
+    half = hw[:, None] * across  # a lone mark: as long as the strip is wide
     a = jnp.where(linked[:, None], uv, uv - half)
     b = jnp.where(linked[:, None], uv[s], uv + half)
     tip_mean = safe_normalize(jnp.where(linked[:, None], tip2 + tip2[s], tip2), tip2)

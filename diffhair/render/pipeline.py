@@ -48,21 +48,21 @@ class Sharpness(eqx.Module):
     occlusion: Float[Array, ""]  # depth-test step width, world units
 
     @staticmethod
-    def of(s: float) -> "Sharpness":
+    def of(s: float, dtype=jnp.float32) -> "Sharpness":
         """Interpolate (geometrically) from soft (s=0) to hard (s=1)."""
         soft = dict(aa_px=2.5, opacity=0.9, ramp=0.2, outline=0.4, specular=0.08, occlusion=0.15)
         hard = dict(aa_px=0.7, opacity=0.99, ramp=0.02, outline=0.08, specular=0.005, occlusion=0.02)
         mix = {k: soft[k] ** (1 - s) * hard[k] ** s for k in soft}
         mix["opacity"] = soft["opacity"] + s * (hard["opacity"] - soft["opacity"])
-        return Sharpness(**{k: jnp.asarray(v, jnp.float32) for k, v in mix.items()})
+        return Sharpness(**{k: jnp.asarray(v, dtype) for k, v in mix.items()})
 
     @staticmethod
-    def soft() -> "Sharpness":
-        return Sharpness.of(0.0)
+    def soft(dtype=jnp.float32) -> "Sharpness":
+        return Sharpness.of(0.0, dtype)
 
     @staticmethod
-    def hard() -> "Sharpness":
-        return Sharpness.of(1.0)
+    def hard(dtype=jnp.float32) -> "Sharpness":
+        return Sharpness.of(1.0, dtype)
 
 
 @dataclass(frozen=True)
@@ -213,15 +213,26 @@ def overflow(stats: dict) -> int:
     return int(sum(int(stats[k]) for k in OVERFLOW_KEYS))
 
 
+def _larger(a: RenderConfig, b: RenderConfig) -> RenderConfig:
+    """Field-wise maximum of two configs' sizes."""
+    sizes = {f: max(getattr(a, f), getattr(b, f)) for f in ("max_rows", "max_tiles", "max_chunks", "span",
+                                                          "max_groups", "strip_max_rows", "strip_max_tiles",
+                                                          "strip_max_chunks", "strip_span")}
+    return replace(a, **sizes)
+
+
 class Renderer:
-    """Renders one model at one image size: plans the capacities from a first view, compiles
-    once, computes the draw order on the host for every call, and warns on any overflow."""
+    """Renders one model at one image size: plans the static sizes from the first view and
+    compiles once, computes the draw order on the host for every call, and, when a later view
+    needs more room, plans again (one recompile) rather than drop anything; with
+    ``grow=False`` (or a given config) it warns instead."""
 
     def __init__(self, layout: HairLayout, width: int, height: int, *, config: RenderConfig | None = None,
-                 link: bool = True):
+                 link: bool = True, grow: bool | None = None):
         self.layout = layout
         self.config = config or RenderConfig(width, height, link=link)
         self._planned = config is not None
+        self.grow = (config is None) if grow is None else grow
         self._render = jax.jit(render_layers, static_argnums=(0, 1))
         self._particles = jax.jit(particles, static_argnums=0)
 
@@ -265,6 +276,10 @@ class Renderer:
             order = self.order(hair, camera)
         layers = self._render(self.layout, self.config, hair, shading, camera, sharp, order)
         dropped = overflow(layers.stats)
+        if dropped and self.grow:
+            self.config = _larger(self.config, self.plan(hair, shading, camera, sharp))
+            layers = self._render(self.layout, self.config, hair, shading, camera, sharp, order)
+            dropped = overflow(layers.stats)
         if dropped:
             warnings.warn(f"diffhair renderer: {dropped} contributions dropped by tile capacities "
                           f"({ {k: int(layers.stats[k]) for k in OVERFLOW_KEYS} }); raise RenderConfig capacities",

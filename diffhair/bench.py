@@ -1,0 +1,128 @@
+"""``diffhair bench``: the figures of SPEC section 7, measured on this machine.
+
+JAX workload (SPEC 7): the ``long`` template (2,000 particles) at the default framing, 256 x 256,
+soft sharpness as fitting uses it, every pass rendered; the loss is the mean squared difference of
+the composite and the highlight layer from a target rendered with other shading. ``jax_fwd_ms``
+times render + loss, ``jax_fwd_bwd_ms`` its value and gradient with respect to every hair and
+shading parameter; both include the host-side draw order, median of ``repeats`` runs after
+warm-up. ``jax_compile_s`` is the first call of the gradient, capacity planning included.
+"""
+
+from __future__ import annotations
+
+import platform
+import resource
+import time
+
+import numpy as np
+
+BENCH_TEMPLATE = "long"
+BENCH_SIZE = 256
+
+
+def _median_ms(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return 1e3 * float(np.median(times))
+
+
+def splats_per_pixel(items: dict, aa_px: float, coverage: np.ndarray) -> float:
+    """Mean number of splats whose footprint reaches a covered pixel (coverage > 0.5)."""
+    h, w = coverage.shape
+    count = np.zeros((h, w), np.int32)
+    x, y, r = (np.asarray(items[k], dtype=np.float64) for k in ("x", "y", "r"))
+    reach = np.sqrt(r * r + r * aa_px)
+    for cx, cy, rr in zip(x, y, reach):
+        x0, x1 = max(int(cx - rr), 0), min(int(cx + rr) + 1, w)
+        y0, y1 = max(int(cy - rr), 0), min(int(cy + rr) + 1, h)
+        if x0 >= x1 or y0 >= y1:
+            continue
+        px = np.arange(x0, x1) + 0.5 - cx
+        py = np.arange(y0, y1) + 0.5 - cy
+        count[y0:y1, x0:x1] += (py[:, None] ** 2 + px[None, :] ** 2 < rr * rr).astype(np.int32)
+    covered = coverage > 0.5
+    return float(count[covered].mean()) if covered.any() else 0.0
+
+
+def run_bench(only: str | None = None, repeats: int = 7) -> dict:
+    import jax
+    import jax.numpy as jnp
+
+    from .camera import head_camera
+    from .model import build, particles
+    from .render import Renderer, Sharpness, overflow, render_layers
+    from .render.splat import project_splats
+    from .templates import template
+
+    result: dict = {"machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
+                    "jax_backend": jax.default_backend(), "jax_version": jax.__version__}
+    style = template(BENCH_TEMPLATE)
+    layout, hair, shading = build(style)
+    size = BENCH_SIZE
+    camera = head_camera(size, size)
+    sharp = Sharpness.soft()
+    renderer = Renderer(layout, size, size)
+    target_shading = shading.__class__(**{**vars(shading), "light_direction": jnp.asarray([-0.3, 0.7, 0.65]) /
+                                          jnp.linalg.norm(jnp.asarray([-0.3, 0.7, 0.65]))})
+
+    t0 = time.perf_counter()
+    target = renderer(hair, target_shading, camera, sharp)
+    config = renderer.config
+
+    def loss(hair, shading, order):
+        layers = render_layers(layout, config, hair, shading, camera, sharp, order)
+        return (jnp.mean((layers.composite - target.composite) ** 2)
+                + jnp.mean((layers.highlight - target.highlight) ** 2)), layers.stats
+
+    value = jax.jit(loss)
+    value_and_grad = jax.jit(jax.value_and_grad(loss, argnums=(0, 1), has_aux=True))
+    order = renderer.order(hair, camera)
+    jax.block_until_ready(value_and_grad(hair, shading, order))
+    result["jax_compile_s"] = round(time.perf_counter() - t0, 2)
+    jax.block_until_ready(value(hair, shading, order))
+
+    def fwd():
+        jax.block_until_ready(value(hair, shading, renderer.order(hair, camera)))
+
+    def fwd_bwd():
+        jax.block_until_ready(value_and_grad(hair, shading, renderer.order(hair, camera)))
+
+    fwd(), fwd_bwd()
+    result["jax_fwd_ms"] = round(_median_ms(fwd, repeats), 1)
+    result["jax_fwd_bwd_ms"] = round(_median_ms(fwd_bwd, repeats), 1)
+    (_, stats), _ = value_and_grad(hair, shading, order)
+    layers = renderer(hair, shading, camera, sharp)
+    items, _, _ = project_splats(particles(layout, hair), camera, sharp.opacity, sharp.aa_px)
+    coverage = np.asarray(layers.coverage)
+    result.update({
+        "template": BENCH_TEMPLATE, "size": size, "particles": layout.n_particles, "strands": layout.n_strands,
+        "specular_points": layout.n_specular,
+        "hair_coverage": round(float((coverage > 0.5).mean()), 3),
+        "splats_per_pixel": round(splats_per_pixel(items, float(sharp.aa_px), coverage), 1),
+        "tile_pairs": int(stats["tile_pairs"]), "rows": config.max_rows, "chunk": config.chunk,
+        "overflow": overflow(stats),
+    })
+    result["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1)
+    return result
+
+
+def format_table(result: dict) -> str:
+    labels = {
+        "jax_compile_s": "JAX first call (compile + planning), s",
+        "jax_fwd_ms": "JAX render + loss, ms",
+        "jax_fwd_bwd_ms": "JAX render + loss + gradient, ms",
+        "hair_coverage": "hair coverage (fraction of pixels)",
+        "splats_per_pixel": "splats per covered pixel (mean)",
+        "overflow": "capacity overflow (must be 0)",
+        "peak_rss_mb": "peak memory, MB",
+    }
+    lines = [f"diffhair bench on {result.get('machine')} (JAX {result.get('jax_version')}, "
+             f"{result.get('jax_backend')}); workload: template {result.get('template')}, "
+             f"{result.get('particles')} particles, {result.get('size')}x{result.get('size')}"]
+    for key, label in labels.items():
+        if key in result:
+            lines.append(f"  {label:<42} {result[key]}")
+    return "\n".join(lines)

@@ -1,0 +1,68 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from diffhair.cli import main
+from diffhair.templates import TEMPLATES
+
+
+def test_templates_lists_names_first(capsys):
+    assert main(["templates"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert [ln.split()[0] for ln in lines] == list(TEMPLATES)
+
+
+@pytest.mark.parametrize("name", list(TEMPLATES))
+def test_export_and_render_every_template(tmp_path, name):
+    style = tmp_path / f"{name}.json"
+    assert main(["templates", "--export", name, str(style)]) == 0
+    assert json.loads(style.read_text())["name"] == name
+    out = tmp_path / "c.png"
+    assert main(["render", str(style), "--out", str(out), "--size", "96,80", "--backend", "jax"]) == 0
+    img = np.asarray(Image.open(out))
+    assert img.shape == (80, 96, 4)
+    assert (img[..., 3] > 128).mean() > 0.1  # hair and head are there
+
+
+def test_render_layers_and_head_box(tmp_path):
+    style = tmp_path / "bob.json"
+    main(["templates", "--export", "bob", str(style)])
+    for layer, shape in (("hair", (64, 64, 4)), ("outline", (64, 64)), ("highlight", (64, 64))):
+        out = tmp_path / f"{layer}.png"
+        assert main(["render", str(style), "--out", str(out), "--size", "64", "--layer", layer,
+                     "--head-box", "16,16,48,48"]) == 0
+        img = np.asarray(Image.open(out))
+        assert img.shape == shape and img.dtype == np.uint8
+    ink = np.asarray(Image.open(tmp_path / "outline.png"))
+    assert ink.max() == 255 and (ink > 128).mean() < 0.3
+
+
+def _run(*args):
+    return subprocess.run([sys.executable, "-m", "diffhair.cli", *args], capture_output=True, text=True)
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["render", "missing.json", "--out", "x.png"], "missing.json: cannot read style file"),
+    (["render", "{style}", "--out", "x.png", "--head-box", "1,2,3"], "--head-box: expected four"),
+    (["render", "{style}", "--out", "x.png", "--head-box", "900,900,990,990"], "outside the 512x512 image"),
+    (["render", "{style}", "--out", "x.png", "--size", "0"], "--size"),
+    (["render", "{style}", "--out", "nowhere/x.png"], "folder nowhere does not exist"),
+    (["render", "{bad}", "--out", "x.png"], "strands[0].points: needs at least 2 points, got 1"),
+    (["templates", "--export", "afro", "x.json"], "unknown template 'afro'"),
+])
+def test_bad_input_is_one_line_and_exit_2(tmp_path, args, needle):
+    style = tmp_path / "s.json"
+    main(["templates", "--export", "bob", str(style)])
+    bad = tmp_path / "bad.json"
+    d = json.loads(style.read_text())
+    d["strands"][0]["points"] = d["strands"][0]["points"][:1]
+    bad.write_text(json.dumps(d))
+    args = [a.format(style=style, bad=bad) for a in args]
+    r = subprocess.run([sys.executable, "-m", "diffhair.cli", *args], capture_output=True, text=True, cwd=tmp_path)
+    assert r.returncode == 2, r.stderr
+    assert needle in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr

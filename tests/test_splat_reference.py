@@ -1,0 +1,123 @@
+"""The tiled compositor against the per-pixel reference, forward and by a random-cotangent VJP,
+on a real template at 64 x 64 with tiles filled to capacity."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from diffhair import head_camera, particles
+from diffhair.render import Renderer, Sharpness
+from diffhair.render.splat import Body, _disc_alpha_pullback, disc_alpha, project_splats
+from diffhair.render.tiles import TileGrid, bin_to_tiles, splat
+
+from .reference import reference_composite
+
+SIZE = 64
+
+
+@pytest.fixture(scope="module")
+def scene(long_model):
+    style, layout, hair, shading = long_model
+    camera = head_camera(SIZE, SIZE)
+    sharp = Sharpness.soft()
+    renderer = Renderer(layout, SIZE, SIZE)
+    order = renderer.order(hair, camera)
+    parts = particles(layout, hair)
+    items, lo, hi = project_splats(parts, camera, sharp.opacity, sharp.aa_px)
+    body_cov, body_depth, _ = Body.maps(camera, layout.head_center, layout.head_radius, sharp.aa_px)
+    feats = jnp.asarray(np.random.default_rng(0).uniform(size=(layout.n_particles, 3)), jnp.float32)
+    return dict(layout=layout, camera=camera, sharp=sharp, order=order, items=items, lo=lo, hi=hi,
+                body_cov=body_cov, body_depth=body_depth, feats=feats)
+
+
+def _exact_bins(s, chunk):
+    """Bins sized exactly to this view: the fullest tile uses every chunk, every row is used."""
+    grid = TileGrid(SIZE, SIZE)
+    ftb = jnp.asarray(s["order"][::-1], jnp.int32)
+    roomy = bin_to_tiles(s["lo"], s["hi"], ftb, grid, chunk=chunk, max_rows=1, max_tiles=grid.n_tiles,
+                         max_chunks=64, span=12)
+    max_chunks = -(-int(roomy.max_count) // chunk)
+    bins = bin_to_tiles(s["lo"], s["hi"], ftb, grid, chunk=chunk, max_rows=int(roomy.rows_used),
+                        max_tiles=int(roomy.active), max_chunks=max_chunks, span=12)
+    assert int(bins.dropped_items) == 0 and int(bins.dropped_tiles) == 0 and int(bins.clipped_items) == 0
+    full_rows = jnp.sum(bins.row_items >= 0, axis=1)
+    assert int(jnp.max(jnp.sum(bins.tile_rows >= 0, axis=1))) == max_chunks  # fullest tile at capacity
+    assert bool(jnp.all(bins.row_tile >= 0))  # every row in use
+    return grid, bins, full_rows
+
+
+def _fast(s, grid, bins, items, feats):
+    sharp = s["sharp"]
+    return splat(disc_alpha, items, feats, bins, grid, {"zbody": s["body_depth"], "body": s["body_cov"]},
+                 {"aa": sharp.aa_px, "zsoft": sharp.occlusion})
+
+
+def _slow(s, items, feats):
+    sharp = s["sharp"]
+    color, cover = reference_composite(items["x"], items["y"], items["r"], items["z"], items["o"], feats,
+                                       jnp.asarray(s["order"]), SIZE, SIZE, s["body_depth"], s["body_cov"],
+                                       sharp.aa_px, sharp.occlusion)
+    return jnp.moveaxis(color, -1, 0), 1.0 - cover
+
+
+@pytest.mark.parametrize("chunk", [8, 256])
+def test_forward_matches_reference(scene, chunk):
+    grid, bins, _ = _exact_bins(scene, chunk)
+    fast_c, fast_t = _fast(scene, grid, bins, scene["items"], scene["feats"])
+    slow_c, slow_t = _slow(scene, scene["items"], scene["feats"])
+    assert float(jnp.mean(1 - slow_t)) > 0.2  # the template really covers the image
+    np.testing.assert_allclose(np.asarray(fast_t), np.asarray(slow_t), atol=2e-5)
+    np.testing.assert_allclose(np.asarray(fast_c), np.asarray(slow_c), atol=2e-5)
+
+
+def test_vjp_matches_reference(scene):
+    grid, bins, _ = _exact_bins(scene, 8)
+    rng = np.random.default_rng(1)
+    cot_c = jnp.asarray(rng.normal(size=(3, SIZE, SIZE)), jnp.float32)
+    cot_t = jnp.asarray(rng.normal(size=(SIZE, SIZE)), jnp.float32)
+
+    def grads(fn):
+        (c, t), pull = jax.vjp(lambda it, f: fn(it, f), scene["items"], scene["feats"])
+        return pull((cot_c, cot_t))
+
+    fast = grads(lambda it, f: _fast(scene, grid, bins, it, f))
+    slow = grads(lambda it, f: _slow(scene, it, f))
+    for key in ("x", "y", "r", "z", "o"):
+        a, b = np.asarray(fast[0][key]), np.asarray(slow[0][key])
+        np.testing.assert_allclose(a, b, atol=2e-3 * np.abs(b).max() + 1e-5, err_msg=key)
+    np.testing.assert_allclose(np.asarray(fast[1]), np.asarray(slow[1]), atol=1e-3 * np.abs(np.asarray(slow[1])).max())
+
+
+def test_hand_written_pullback_matches_autodiff(scene):
+    rng = np.random.default_rng(2)
+    m, p = 40, 64
+    pix = {"x": jnp.asarray(rng.uniform(20, 44, (m, p)), jnp.float32),
+           "y": jnp.asarray(rng.uniform(20, 44, (m, p)), jnp.float32),
+           "zbody": jnp.asarray(rng.uniform(7, 9, (m, p)), jnp.float32),
+           "body": jnp.asarray(rng.uniform(0, 1, (m, p)), jnp.float32),
+           "aa": jnp.float32(2.0), "zsoft": jnp.float32(0.5)}
+    item = {k: v[:m] for k, v in scene["items"].items()}
+    item["x"] = jnp.asarray(rng.uniform(24, 40, m), jnp.float32)
+    item["y"] = jnp.asarray(rng.uniform(24, 40, m), jnp.float32)
+    item["z"] = jnp.asarray(rng.uniform(7.5, 8.5, m), jnp.float32)
+    g = jnp.asarray(rng.normal(size=(m, p)), jnp.float32)
+    alpha, pull = jax.vjp(lambda it: disc_alpha(it, pix), item)
+    alpha2, grads = _disc_alpha_pullback(item, pix, g)
+    np.testing.assert_allclose(np.asarray(alpha2), np.asarray(alpha), atol=1e-6)
+    for k, v in pull(g)[0].items():
+        np.testing.assert_allclose(np.asarray(grads[k]), np.asarray(v), rtol=1e-4, atol=1e-5, err_msg=k)
+
+
+def test_overflow_is_counted_and_warned(long_model):
+    style, layout, hair, shading = long_model
+    camera = head_camera(SIZE, SIZE)
+    renderer = Renderer(layout, SIZE, SIZE)
+    renderer(hair, shading, camera)  # plans sizes
+    tight = dataclasses.replace(renderer.config, max_chunks=1, chunk=8)
+    small = Renderer(layout, SIZE, SIZE, config=tight)
+    with pytest.warns(RuntimeWarning, match="contributions dropped"):
+        layers = small(hair, shading, camera)
+    assert int(layers.stats["dropped_splats"]) > 0
