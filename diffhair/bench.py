@@ -70,6 +70,7 @@ def run_bench(only: str | None = None, repeats: int = 7) -> dict:
 
     t0 = time.perf_counter()
     target = renderer(hair, target_shading, camera, sharp)
+    renderer(hair, shading, camera, sharp)  # sizes grow to fit both views of the workload
     config = renderer.config
 
     def loss(hair, shading, order):

@@ -84,6 +84,7 @@ def bob(seed: int = 0) -> Style:
         Group((128, 232), 30, 9, 1.8, 0.48, lift=0.3, stiffness=0.35),
         Group((140, 220), 62, 7, 1.9, 0.46, lift=0.3, stiffness=0.35, offset=0.08),
         Group((70, 290), 78, 8, 1.5, 0.44, lift=0.25, stiffness=0.35, offset=0.1),
+        Group((-50, 50), 76, 4, 1.2, 0.42, lift=0.25, forward=0.3, stiffness=0.35, offset=0.1),
     ]
     return _finish("bob", _grow(groups, rng), _shading((0.28, 0.20, 0.40), (0.48, 0.36, 0.64), (0.64, 0.52, 0.80), threshold=0.58), seed)
 
@@ -99,6 +100,7 @@ def long(seed: int = 0) -> Style:
         Group((128, 232), 28, 10, 3.4, 0.46, lift=0.25, stiffness=0.2),
         Group((135, 225), 60, 7, 3.4, 0.44, lift=0.25, stiffness=0.2, offset=0.08),
         Group((70, 290), 78, 8, 3.0, 0.42, lift=0.2, stiffness=0.2, offset=0.1),
+        Group((-50, 50), 76, 4, 1.5, 0.42, lift=0.25, forward=0.2, stiffness=0.3, offset=0.1),
     ]
     return _finish("long", _grow(groups, rng), _shading((0.10, 0.12, 0.22), (0.20, 0.24, 0.42), (0.32, 0.38, 0.60),
                                                        threshold=0.45), seed)
@@ -129,6 +131,7 @@ def side_swept(seed: int = 0) -> Style:
         Group((128, 232), 30, 9, 2.4, 0.46, lift=0.3, stiffness=0.3),
         Group((140, 220), 62, 7, 2.5, 0.46, lift=0.3, stiffness=0.3, offset=0.08),
         Group((70, 290), 78, 8, 2.0, 0.44, lift=0.25, stiffness=0.3, offset=0.1),
+        Group((-50, 40), 76, 4, 1.6, 0.42, lift=0.25, sweep=1.2, forward=0.3, stiffness=0.4, offset=0.1),
     ]
     return _finish("side_swept", _grow(groups, rng), _shading((0.46, 0.30, 0.12), (0.70, 0.50, 0.24), (0.86, 0.70, 0.40),
                                                              threshold=0.44), seed)

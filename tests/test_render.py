@@ -64,12 +64,12 @@ def _sobel_reference(img):
 
 def test_sobel_matches_loop_reference():
     img = np.random.default_rng(0).uniform(size=(12, 9, 3))
-    gx, gy = sobel(jnp.asarray(img))
+    gx, gy = sobel(jnp.asarray(np.moveaxis(img, -1, 0)))
     rx, ry = _sobel_reference(img)
-    np.testing.assert_allclose(np.asarray(gx), rx, atol=1e-6)
-    np.testing.assert_allclose(np.asarray(gy), ry, atol=1e-6)
-    step = np.zeros((8, 8, 1))
-    step[:, 4:] = 1.0
+    np.testing.assert_allclose(np.moveaxis(np.asarray(gx), 0, -1), rx, atol=1e-6)
+    np.testing.assert_allclose(np.moveaxis(np.asarray(gy), 0, -1), ry, atol=1e-6)
+    step = np.zeros((1, 8, 8))
+    step[:, :, 4:] = 1.0
     assert float(edge_strength(jnp.asarray(step)).max()) == pytest.approx(1.0, abs=1e-5)  # unit step -> 1
 
 

@@ -1,4 +1,8 @@
-"""Silhouettes from the reference buffer (paper 3.3): a Sobel filter on the soft buffer."""
+"""Silhouettes from the reference buffer (paper 3.3): a Sobel filter on the soft buffer.
+
+Images here are channels first, (c, h, w): XLA on the CPU vectorises whole planes far better
+than a minor axis of a few channels.
+"""
 
 from __future__ import annotations
 
@@ -7,32 +11,30 @@ from jaxtyping import Array, Float
 
 from .shade import smoothstep01
 
-_SMOOTH = jnp.array([1.0, 2.0, 1.0])
-_DIFF = jnp.array([-1.0, 0.0, 1.0])
+_SMOOTH = (1.0, 2.0, 1.0)
+_DIFF = (-1.0, 0.0, 1.0)
 
 
-def _filter_rows_cols(img, kx, ky):
-    """Separable 3x3 correlation with edge replication; img is (h, w, c)."""
-    p = jnp.pad(img, ((1, 1), (1, 1), (0, 0)), mode="edge")
-    h, w = img.shape[:2]
-    rows = sum(kx[i] * p[:, i:i + w] for i in range(3))
-    return sum(ky[j] * rows[j:j + h] for j in range(3))
+def _correlate(img, kx, ky):
+    """Separable 3x3 correlation with edge replication; img is (c, h, w)."""
+    p = jnp.pad(img, ((0, 0), (1, 1), (1, 1)), mode="edge")
+    h, w = img.shape[1:]
+    rows = sum(k * p[:, :, i:i + w] for i, k in enumerate(kx) if k)
+    return sum(k * rows[:, j:j + h] for j, k in enumerate(ky) if k)
 
 
-def sobel(img: Float[Array, "h w c"]) -> tuple[Float[Array, "h w c"], Float[Array, "h w c"]]:
+def sobel(img: Float[Array, "c h w"]) -> tuple[Float[Array, "c h w"], Float[Array, "c h w"]]:
     """Horizontal and vertical Sobel responses, per channel, scaled so a unit step gives 1."""
-    gx = _filter_rows_cols(img, _DIFF, _SMOOTH) / 4.0
-    gy = _filter_rows_cols(img, _SMOOTH, _DIFF) / 4.0
-    return gx, gy
+    return _correlate(img, _DIFF, _SMOOTH) / 4.0, _correlate(img, _SMOOTH, _DIFF) / 4.0
 
 
-def edge_strength(img: Float[Array, "h w c"]) -> Float[Array, "h w"]:
+def edge_strength(img: Float[Array, "c h w"]) -> Float[Array, "h w"]:
     """Sobel gradient magnitude over all channels (a vector-valued edge detector)."""
     gx, gy = sobel(img)
-    sq = jnp.sum(gx * gx + gy * gy, axis=-1)
+    sq = sum(gx[c] * gx[c] + gy[c] * gy[c] for c in range(img.shape[0]))
     return jnp.sqrt(sq + 1e-12) - 1e-6
 
 
-def sobel_outline(reference: Float[Array, "h w c"], threshold, softness) -> Float[Array, "h w"]:
+def sobel_outline(reference: Float[Array, "c h w"], threshold, softness) -> Float[Array, "h w"]:
     """Ink in [0, 1] where the reference buffer's edge strength passes ``threshold``."""
     return smoothstep01((edge_strength(reference) - threshold) / softness + 0.5)

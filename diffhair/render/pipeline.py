@@ -150,7 +150,7 @@ def render_layers(layout: HairLayout, config: RenderConfig, hair: HairParams, sh
 
     # Silhouettes: Sobel on the soft reference buffer.
     body_visible = body_cov * (1.0 - coverage)
-    reference = jnp.concatenate([jnp.moveaxis(sums[:4], 0, -1), coverage[..., None], body_visible[..., None]], -1)
+    reference = jnp.concatenate([sums[:4], coverage[None], body_visible[None]], axis=0)  # (6, h, w)
     ink = sobel_outline(reference, shading.outline_threshold, sharp.outline)
 
     # Pass 3: specular groups -> linked strips -> zigzag texture, on the hair only.
@@ -180,7 +180,7 @@ def render_layers(layout: HairLayout, config: RenderConfig, hair: HairParams, sh
         "dropped_strip_tiles": s_bins.dropped_tiles, "dropped_groups": groups.dropped,
         "groups": jnp.sum(groups.valid), "links": jnp.sum(links.succ >= 0),
     }
-    return Layers(comp, hair_layer, coverage, ink, highlight, diffuse, depth, reference, stats)
+    return Layers(comp, hair_layer, coverage, ink, highlight, diffuse, depth, jnp.moveaxis(reference, 0, -1), stats)
 
 
 def probe_sizes(layout: HairLayout, config: RenderConfig, hair: HairParams, shading: ShadingParams,
@@ -241,7 +241,7 @@ class Renderer:
         return draw_order(self.layout, pos, np.asarray(camera.eye)).astype(np.int32)
 
     def plan(self, hair: HairParams, shading: ShadingParams, camera: Camera, sharp: Sharpness,
-             headroom: float = 1.2) -> RenderConfig:
+             headroom: float = 1.1) -> RenderConfig:
         """Static sizes that fit this view with ``headroom`` to spare (for views and fits nearby)."""
         c = self.config
         n_tiles = TileGrid(c.width, c.height).n_tiles

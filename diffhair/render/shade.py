@@ -24,9 +24,11 @@ def toon_ramp(ndotl: Float[Array, "*s"], thresholds: Float[Array, "k"], colors: 
     figure-10 artefact: stepping each billboard and then painting them gives particle-shaped
     bands, stepping the blended N.L gives clean tone regions.
     """
-    steps = smoothstep01((ndotl[..., None] - thresholds) / softness + 0.5)  # (..., k)
-    deltas = colors[1:] - colors[:-1]
-    return colors[0] + jnp.einsum("...k,kc->...c", steps, deltas)
+    out = jnp.broadcast_to(colors[0], ndotl.shape + (3,))
+    for i in range(thresholds.shape[0]):  # a few tones: unrolled, no reduction over a tiny axis
+        step = smoothstep01((ndotl - thresholds[i]) / softness + 0.5)
+        out = out + step[..., None] * (colors[i + 1] - colors[i])
+    return out
 
 
 def specular_term(normal, tangent, light_dir, *, ks, weight, shininess) -> Float[Array, "n"]:
