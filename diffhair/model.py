@@ -159,6 +159,24 @@ def particles(layout: HairLayout, hair: HairParams) -> Particles:
 # ----------------------------------------------------------------------------- building
 
 
+#: Below this width factor f(t), particles are spaced in proportion to their width, so the
+#: narrowing tip stays a continuous point instead of a trail of dots.
+TIP_WIDTH = 0.3
+TIP_FLOOR = 0.05
+
+
+def particle_fractions(n: int, shift_x: float) -> np.ndarray:
+    """Arc-length fractions of a strand's ``n`` particles: uniform where the billboard is wide,
+    and, where f(t) falls under :data:`TIP_WIDTH` near the tip, spaced in proportion to f so
+    that neighbouring billboards keep overlapping down to the point."""
+    t = np.linspace(0.0, 1.0, 4001)
+    f = np.sin((t + shift_x) * np.pi / (1.0 + shift_x))
+    tip = t > 0.5
+    density = np.where(tip, 1.0 / np.clip(f / TIP_WIDTH, TIP_FLOOR, 1.0), 1.0)
+    cdf = np.concatenate([[0.0], np.cumsum(0.5 * (density[1:] + density[:-1]) * np.diff(t))])
+    return np.interp(np.linspace(0.0, cdf[-1], n), cdf, t)
+
+
 def allocate_particles(lengths: np.ndarray, total: int, minimum: int = 2) -> np.ndarray:
     """Share ``total`` particles among strands in proportion to length (largest remainder)."""
     lengths = np.maximum(np.asarray(lengths, dtype=np.float64), 1e-9)
@@ -256,7 +274,7 @@ def build(style: Style, dtype=jnp.float32) -> tuple[HairLayout, HairParams, Shad
     size = allocate_particles(lengths, style.particles)
     first = np.concatenate([[0], np.cumsum(size)[:-1]])
     strand = np.repeat(np.arange(len(strands)), size)
-    t = np.concatenate([np.linspace(0.0, 1.0, n) for n in size])
+    t = np.concatenate([particle_fractions(n, style.shift_x) for n in size])
     spec = []
     for i, n in enumerate(size):
         q = max(2, int(round(style.specular_ratio * n)))

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from diffhair import build, particles
-from diffhair.model import allocate_particles, find_neighbours, simplex_vertices, strand_normals, width_profile
+from diffhair.model import TIP_WIDTH, allocate_particles, find_neighbours, simplex_vertices, strand_normals, width_profile
 from diffhair.spline import SAMPLES_PER_SEGMENT, dense_curve
 from diffhair.style import Strand, Style
 from diffhair.templates import TEMPLATES, template
@@ -63,9 +63,19 @@ def test_particles_uniform_in_arc_length():
     pts = np.array([[0.0, 1.0, 1.2], [0.5, 0.6, 1.4], [0.6, 0.0, 1.3], [0.2, -0.6, 1.2], [0.0, -1.0, 1.1]])
     style = Style("one", [Strand(pts, 0.3, 1)], particles=60)
     layout, hair, _ = build(style)
-    pos = np.asarray(particles(layout, hair).position)
+    parts = particles(layout, hair)
+    pos = np.asarray(parts.position)
     steps = np.linalg.norm(np.diff(pos, axis=0), axis=1)
-    assert steps.std() / steps.mean() < 0.03
+    f = np.asarray(width_profile(parts.t, 0.2))
+    wide = (f[1:] >= TIP_WIDTH) & (f[:-1] >= TIP_WIDTH)
+    assert wide.sum() > 30
+    assert steps[wide].std() / steps[wide].mean() < 0.03  # uniform in arc length
+    # Near the tip, spacing shrinks with the width so consecutive discs keep overlapping.
+    tip = ~wide
+    assert np.all(np.diff(steps[tip]) < 1e-6)
+    radius = 0.5 * np.asarray(parts.width)[1:]
+    visible = tip & (f[1:] > 0.03)
+    assert visible.sum() > 5 and np.all(steps[visible] < 2.0 * radius[visible])
     np.testing.assert_allclose(pos[0], pts[0], atol=1e-5)
     np.testing.assert_allclose(pos[-1], pts[-1], atol=1e-5)
 
