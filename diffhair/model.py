@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .physics import settle as settle_outside
 from .spline import dense_curve, resample_by_arc_length
 from .style import Shading, Specular, Style, Tones
 
@@ -260,8 +261,13 @@ def _dense_points(style: Style) -> list[np.ndarray]:
     return out
 
 
-def build(style: Style, dtype=jnp.float32) -> tuple[HairLayout, HairParams, ShadingParams]:
-    """Turn a validated style into its static layout and differentiable parameters."""
+def build(style: Style, dtype=jnp.float32, *, settle: bool = True) -> tuple[HairLayout, HairParams, ShadingParams]:
+    """Turn a validated style into its static layout and differentiable parameters.
+
+    With ``settle`` (the paper's initialisation), strands whose spline dips into the head sphere
+    are moved out of it by the spring-mass settle; strands already outside are left exactly as
+    they are.
+    """
     strands = style.strands
     counts = np.array([len(s.points) for s in strands])
     c = int(counts.max())
@@ -270,6 +276,8 @@ def build(style: Style, dtype=jnp.float32) -> tuple[HairLayout, HairParams, Shad
         p = np.asarray(s.points, dtype=np.float64)
         padded[i, : len(p)] = p
         padded[i, len(p):] = p[-1]
+    if settle:
+        padded = settle_outside(padded, counts, style.head_center, style.head_radius)
     lengths = np.array([np.linalg.norm(np.diff(s.points, axis=0), axis=1).sum() for s in strands])
     size = allocate_particles(lengths, style.particles)
     first = np.concatenate([[0], np.cumsum(size)[:-1]])

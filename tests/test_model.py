@@ -118,3 +118,17 @@ def test_templates_settled_outside_head_with_distinct_shapes(name):
     curve, _ = dense_curve(np.asarray(hair.points, np.float64), layout.counts, xp=np)
     dist = np.linalg.norm(curve[:, 2:] - layout.head_center, axis=-1)
     assert dist.min() >= layout.head_radius * (1 - 1e-3)
+
+
+def test_build_settles_strands_that_enter_the_head_and_leaves_others_alone():
+    through = np.array([[0.0, 1.0, 0.05], [0.0, 0.3, 0.6], [0.0, -0.4, 0.7], [0.0, -1.1, 0.3]])
+    outside = straight_strand(0.5, 1.3)
+    style = Style("x", [Strand(through, 0.3, 1), Strand(outside, 0.3, 1)], particles=60)
+    layout, hair, _ = build(style)
+    pts = np.asarray(hair.points, np.float64)
+    curve, _ = dense_curve(pts, layout.counts, xp=np)
+    assert np.linalg.norm(curve[0, 2:], axis=-1).min() >= 1.0 - 1e-3
+    np.testing.assert_allclose(pts[0, 0], through[0], atol=1e-6)  # the root stays pinned
+    np.testing.assert_allclose(pts[1], outside, atol=1e-6)
+    raw, _ = dense_curve(np.stack([through, through]), np.array([4, 4]), xp=np)
+    assert np.linalg.norm(raw[0], axis=-1).min() < 0.9  # it really went through the head

@@ -1,9 +1,10 @@
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from diffhair import Style, build, head_camera
-from diffhair.render import Renderer
+from diffhair.render import Renderer, Sharpness, render_layers
 from diffhair.render.outline import edge_strength, sobel
 from diffhair.render.shade import toon_ramp
 from diffhair.style import Strand
@@ -92,12 +93,22 @@ def test_layers_are_well_formed_and_degenerate_strands_render(long_model):
     pts = np.repeat([[0.1, 1.05, 0.3]], 5, axis=0)  # all points coincident
     style = Style("deg", [Strand(pts, 0.3, 1), Strand(straight_strand(0.3, 1.2), 0.3, 2)], particles=60)
     layout, hair, shading = build(style)
-    layers = Renderer(layout, 64, 64)(hair, shading, head_camera(64, 64))
+    camera = head_camera(64, 64)
+    renderer = Renderer(layout, 64, 64)
+    layers = renderer(hair, shading, camera)
     for name in ("composite", "hair", "coverage", "outline", "highlight", "diffuse"):
         img = np.asarray(getattr(layers, name))
         assert np.all(np.isfinite(img)), name
         assert img.min() >= -1e-6 and img.max() <= 1 + 1e-6, name
     assert layers.composite.shape == (64, 64, 4) and layers.outline.shape == (64, 64)
+    order = renderer.order(hair, camera)
+
+    def loss(h):
+        out = render_layers(layout, renderer.config, h, shading, camera, Sharpness.soft(), order)
+        return jnp.sum(out.composite) + jnp.sum(out.outline) + jnp.sum(out.highlight)
+
+    grads = jax.grad(loss)(hair)
+    assert np.all(np.isfinite(np.asarray(grads.points))) and np.all(np.isfinite(np.asarray(grads.widths)))
 
 
 def test_outline_on_the_silhouette(long_model):
