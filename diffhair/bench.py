@@ -69,9 +69,8 @@ def run_bench(only: str | None = None, repeats: int = 7) -> dict:
                                           jnp.linalg.norm(jnp.asarray([-0.3, 0.7, 0.65]))})
 
     t0 = time.perf_counter()
+    config = renderer.plan_views([(hair, target_shading, camera), (hair, shading, camera)], sharp)
     target = renderer(hair, target_shading, camera, sharp)
-    renderer(hair, shading, camera, sharp)  # sizes grow to fit both views of the workload
-    config = renderer.config
 
     def loss(hair, shading, order):
         layers = render_layers(layout, config, hair, shading, camera, sharp, order)

@@ -66,3 +66,16 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, args, needle):
     assert r.returncode == 2, r.stderr
     assert needle in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+
+
+@pytest.mark.slow
+def test_bench_json_reports_the_spec_figures():
+    r = subprocess.run([sys.executable, "-m", "diffhair.cli", "bench", "--json", "--repeats", "2"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout.strip().splitlines()[-1])
+    for key in ("jax_compile_s", "jax_fwd_ms", "jax_fwd_bwd_ms", "peak_rss_mb", "hair_coverage",
+                "splats_per_pixel", "overflow"):
+        assert key in d
+    assert d["particles"] == 2000 and d["size"] == 256 and d["overflow"] == 0
+    assert d["hair_coverage"] > 0.2 and d["splats_per_pixel"] > 5

@@ -259,6 +259,16 @@ class Renderer:
                        strip_max_tiles=min(up(st["strip_tiles"], 8), n_tiles),
                        strip_max_chunks=-(-up(st["strip_max_count"]) // c.strip_chunk))
 
+    def plan_views(self, views, sharp: Sharpness) -> RenderConfig:
+        """Fix the static sizes to cover every (hair, shading, camera) in ``views`` before the
+        first compile, so a known workload never recompiles."""
+        configs = [self.plan(h, s, c, sharp) for h, s, c in views]
+        config = configs[0]
+        for other in configs[1:]:
+            config = _larger(config, other)
+        self.config, self._planned = config, True
+        return config
+
     def _span_needed(self, hair, camera, sharp) -> int:
         parts = self._particles(self.layout, hair)
         _, lo, hi = project_splats(parts, camera, sharp.opacity, sharp.aa_px)
