@@ -48,6 +48,7 @@ def splats_per_pixel(items: dict, aa_px: float, coverage: np.ndarray) -> float:
 
 
 def run_bench(only: str | None = None, repeats: int = 7) -> dict:
+    import equinox as eqx
     import jax
     import jax.numpy as jnp
 
@@ -65,8 +66,8 @@ def run_bench(only: str | None = None, repeats: int = 7) -> dict:
     camera = head_camera(size, size)
     sharp = Sharpness.soft()
     renderer = Renderer(layout, size, size)
-    target_shading = shading.__class__(**{**vars(shading), "light_direction": jnp.asarray([-0.3, 0.7, 0.65]) /
-                                          jnp.linalg.norm(jnp.asarray([-0.3, 0.7, 0.65]))})
+    other_light = jnp.asarray([-0.3, 0.7, 0.65])
+    target_shading = eqx.tree_at(lambda s: s.light_direction, shading, other_light / jnp.linalg.norm(other_light))
 
     t0 = time.perf_counter()
     config = renderer.plan_views([(hair, target_shading, camera), (hair, shading, camera)], sharp)
