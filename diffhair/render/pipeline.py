@@ -235,6 +235,7 @@ class Renderer:
         self.grow = (config is None) if grow is None else grow
         self._render = jax.jit(render_layers, static_argnums=(0, 1))
         self._particles = jax.jit(particles, static_argnums=0)
+        self._probe = jax.jit(probe_sizes, static_argnums=(0, 1))
 
     def order(self, hair: HairParams, camera: Camera) -> np.ndarray:
         pos = np.asarray(self._particles(self.layout, hair).position)
@@ -249,8 +250,7 @@ class Renderer:
                         span=max(c.span, self._span_needed(hair, camera, sharp)),
                         max_groups=max(64, 4 * self.layout.n_strands), strip_max_rows=1, strip_max_tiles=n_tiles,
                         strip_max_chunks=-(-max(64, 4 * self.layout.n_strands) // c.strip_chunk))
-        probe = jax.jit(probe_sizes, static_argnums=(0, 1))
-        st = {k: int(v) for k, v in probe(self.layout, roomy, hair, shading, camera, sharp,
+        st = {k: int(v) for k, v in self._probe(self.layout, roomy, hair, shading, camera, sharp,
                                           self.order(hair, camera)).items()}
         up = lambda x, m=1: int(m * math.ceil(max(x, 1) * headroom / m))  # noqa: E731
         return replace(c, max_rows=up(st["rows"], 16), max_tiles=min(up(st["tiles"], 16), n_tiles),
