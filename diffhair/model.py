@@ -2,17 +2,18 @@
 
 A model is split in two:
 
-* :class:`HairLayout`, the static structure fixed when a style is built (how many particles
-  each strand has and at which arc-length fractions, which particles are specular samples, the
-  left/right neighbours, relative depth levels and reference-buffer identities). It is plain
-  numpy, hashed by identity, and passed to jitted functions as a static argument.
+* :class:`HairLayout`, the structure fixed when a style is built (how many particles each
+  strand has and at which arc-length fractions, which particles are specular samples, the
+  left/right neighbours, relative depth levels and reference-buffer identities). It is a pytree
+  of integer and float arrays, held as numpy on the host (the draw order reads it there) and
+  passed to jitted functions as an ordinary argument, so one compile serves every model of the
+  same sizes; :func:`pad_model` brings different models to one size.
 * :class:`HairParams` and :class:`ShadingParams`, the differentiable pytrees (control points,
   widths, light, tones, highlight parameters) that fitting optimises.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import equinox as eqx
@@ -65,22 +66,21 @@ class Particles(NamedTuple):
     t: Float[Array, "n"]
 
 
-@dataclass(frozen=True, eq=False)  # hashed by identity: one compile per layout
-class HairLayout:
+class HairLayout(eqx.Module):
     counts: np.ndarray  # (s,) real control points per strand
     strand: np.ndarray  # (n,) strand of each particle, strands contiguous, root first
     t: np.ndarray  # (n,) arc-length fraction from root (0) to tip (1)
     first: np.ndarray  # (s,) index of each strand's root particle
-    size: np.ndarray  # (s,) particles per strand
+    size: np.ndarray  # (s,) particles per strand (0 for a padding strand)
     spec_index: np.ndarray  # (m,) particles that are specular samples, strand-contiguous
-    spec_strand: np.ndarray  # (m,)
+    spec_strand: np.ndarray  # (m,) their strand, -1 for padding samples
     left: np.ndarray  # (s,) left neighbour or -1
     right: np.ndarray  # (s,) right neighbour or -1
     levels: np.ndarray  # (s,) relative depth level 0 back, 1 middle, 2 front
     ids: np.ndarray  # (s, ID_CHANNELS) unit identity vectors for the reference buffer
     head_center: np.ndarray  # (3,)
-    head_radius: float
-    shift_x: float
+    head_radius: np.ndarray  # ()
+    shift_x: np.ndarray  # ()
 
     @property
     def n_strands(self) -> int:
@@ -93,6 +93,11 @@ class HairLayout:
     @property
     def n_specular(self) -> int:
         return len(self.spec_index)
+
+    @property
+    def real_strands(self) -> np.ndarray:
+        """Which strands are real (padding strands have no particles)."""
+        return np.asarray(self.size) > 0
 
 
 # ----------------------------------------------------------------------------- geometry
@@ -139,21 +144,22 @@ def particles(layout: HairLayout, hair: HairParams) -> Particles:
     curve, cum = dense_curve(hair.points, layout.counts)
     pos = resample_by_arc_length(curve, cum, layout.strand, layout.t)
     n = layout.n_particles
-    idx = np.arange(n)
-    is_root = idx == layout.first[layout.strand]
-    a = np.where(is_root, idx, idx - 1)  # T_i = p_{i-1} - p_i, and T_1 = p_1 - p_2 at the root
-    b = np.where(is_root, idx + 1, idx)
-    last = layout.first + layout.size - 1
-    chord = pos[layout.first] - pos[last]
+    idx = jnp.arange(n)
+    first, size, strand = jnp.asarray(layout.first), jnp.asarray(layout.size), jnp.asarray(layout.strand)
+    is_root = idx == first[strand]
+    a = jnp.where(is_root, idx, idx - 1)  # T_i = p_{i-1} - p_i, and T_1 = p_1 - p_2 at the root
+    b = jnp.where(is_root, idx + 1, idx)
+    last = first + jnp.maximum(size, 1) - 1
+    chord = pos[first] - pos[last]
     up = jnp.broadcast_to(jnp.array([0.0, 1.0, 0.0], pos.dtype), chord.shape)
-    chord = safe_normalize(chord, up)[layout.strand]
+    chord = safe_normalize(chord, up)[strand]
     tangent = safe_normalize(pos[a] - pos[b], chord)
     center = jnp.asarray(layout.head_center, pos.dtype)
     front = jnp.broadcast_to(jnp.array([0.0, 0.0, 1.0], pos.dtype), pos.shape)
     outward = safe_normalize(pos - center, front)
     normal = strand_normals(tangent, outward)
     t = jnp.asarray(layout.t, pos.dtype)
-    width = hair.widths[layout.strand] * width_profile(t, layout.shift_x)
+    width = hair.widths[strand] * width_profile(t, layout.shift_x)
     return Particles(pos, tangent, normal, width, t)
 
 
@@ -297,9 +303,37 @@ def build(style: Style, dtype=jnp.float32, *, settle: bool = True) -> tuple[Hair
         counts=counts, strand=strand, t=t, first=first, size=size, spec_index=spec_index,
         spec_strand=strand[spec_index], left=left, right=right,
         levels=np.array([s.level for s in strands]), ids=ids, head_center=center,
-        head_radius=float(style.head_radius), shift_x=float(style.shift_x))
+        head_radius=np.asarray(float(style.head_radius)), shift_x=np.asarray(float(style.shift_x)))
     hair = HairParams(jnp.asarray(padded, dtype), jnp.asarray(widths, dtype))
     return layout, hair, shading_params(style.shading, dtype)
+
+
+def pad_model(layout: HairLayout, hair: HairParams, n_strands: int, n_points: int,
+              n_specular: int) -> tuple[HairLayout, HairParams]:
+    """The same model at larger sizes, so that models of different templates share one compile:
+    extra strands without particles, extra control points repeating each tip, extra specular
+    samples that never mark. It renders exactly as the original."""
+    s, c, _ = hair.points.shape
+    m = layout.n_specular
+    if n_strands < s or n_points < c or n_specular < m:
+        raise ValueError(f"pad_model: cannot shrink ({s}, {c}, {m}) to ({n_strands}, {n_points}, {n_specular})")
+    ps, pc, pm = n_strands - s, n_points - c, n_specular - m
+    pts = np.asarray(hair.points)
+    pts = np.concatenate([pts, np.repeat(pts[:, -1:], pc, axis=1)], axis=1)
+    top = np.asarray(layout.head_center) + np.array([0.0, float(layout.head_radius), 0.0])
+    pts = np.concatenate([pts, np.broadcast_to(top, (ps, n_points, 3))], axis=0)
+    widths = np.concatenate([np.asarray(hair.widths), np.full(ps, 1e-3)])
+    i = lambda a, v: np.concatenate([np.asarray(a), np.full(ps, v, dtype=np.asarray(a).dtype)])  # noqa: E731
+    padded = HairLayout(
+        counts=i(layout.counts, 2), strand=layout.strand, t=layout.t, first=i(layout.first, 0),
+        size=i(layout.size, 0),
+        spec_index=np.concatenate([layout.spec_index, np.zeros(pm, dtype=layout.spec_index.dtype)]),
+        spec_strand=np.concatenate([layout.spec_strand, np.full(pm, -1, dtype=layout.spec_strand.dtype)]),
+        left=i(layout.left, -1), right=i(layout.right, -1), levels=i(layout.levels, 0),
+        ids=np.concatenate([layout.ids, np.zeros((ps, layout.ids.shape[1]))]),
+        head_center=layout.head_center, head_radius=layout.head_radius, shift_x=layout.shift_x)
+    dtype = hair.points.dtype
+    return padded, HairParams(jnp.asarray(pts, dtype), jnp.asarray(widths, dtype))
 
 
 def shading_params(sh: Shading, dtype=jnp.float32) -> ShadingParams:
@@ -323,7 +357,7 @@ def to_style(base: Style, layout: HairLayout, hair: HairParams, shading: Shading
     pts = np.asarray(jax.device_get(hair.points), dtype=np.float64)
     widths = np.asarray(jax.device_get(hair.widths), dtype=np.float64)
     strands = [Strand(pts[i, : layout.counts[i]].copy(), float(max(widths[i], 1e-4)), int(layout.levels[i]))
-               for i in range(layout.n_strands)]
+               for i in np.nonzero(layout.real_strands)[0]]
     g = {k: np.asarray(jax.device_get(v), dtype=np.float64) for k, v in vars(shading).items()}
     col = lambda v: tuple(float(x) for x in np.clip(v, 0.0, 1.0))  # noqa: E731
     sh = Shading(

@@ -87,6 +87,8 @@ def draw_order(layout: HairLayout, positions: np.ndarray, eye: np.ndarray,
     out = []
     for s in strands:
         a, n = int(layout.first[s]), int(layout.size[s])
+        if n == 0:  # a padding strand
+            continue
         ds = dist[a:a + n]
         steps = np.diff(ds)
         if np.all(steps >= -1e-9) or np.all(steps <= 1e-9):  # monotone: the common, fast case
@@ -111,4 +113,4 @@ def split_count(layout: HairLayout, positions: np.ndarray, eye: np.ndarray, tole
     """How many strands the current view splits as twisted."""
     dist = np.linalg.norm(np.asarray(positions) - np.asarray(eye), axis=1)
     tol = 0.05 * layout.head_radius if tolerance is None else tolerance
-    return sum(len(monotone_pieces(dist[a:a + n], tol)) > 1 for a, n in zip(layout.first, layout.size))
+    return sum(len(monotone_pieces(dist[a:a + n], tol)) > 1 for a, n in zip(layout.first, layout.size) if n > 0)

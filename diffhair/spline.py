@@ -22,11 +22,11 @@ def catmull_rom_segment(p0, p1, p2, p3, tau):
                   + (-p0 + 3.0 * p1 - 3.0 * p2 + p3) * t3)
 
 
-def extend_with_ghosts(points: Float[Array, "s c 3"], counts: np.ndarray, xp=jnp) -> Float[Array, "s c+2 3"]:
+def extend_with_ghosts(points: Float[Array, "s c 3"], counts, xp=jnp) -> Float[Array, "s c+2 3"]:
     """Add the mirrored end points p_0 = 2 p_1 - p_2 and p_{n+1} = 2 p_n - p_{n-1} so the curve
     passes through every control point, root and tip included."""
     s = np.arange(points.shape[0])
-    counts = np.asarray(counts)
+    counts = xp.asarray(counts)
     root_ghost = 2.0 * points[:, 0] - points[:, 1]
     tip_ghost = 2.0 * points[s, counts - 1] - points[s, counts - 2]
     ext = xp.concatenate([root_ghost[:, None], points, points[:, -1:]], axis=1)
@@ -34,7 +34,7 @@ def extend_with_ghosts(points: Float[Array, "s c 3"], counts: np.ndarray, xp=jnp
     return xp.where(at_ghost[..., None], tip_ghost[:, None], ext)
 
 
-def dense_curve(points: Float[Array, "s c 3"], counts: np.ndarray, samples: int = SAMPLES_PER_SEGMENT,
+def dense_curve(points: Float[Array, "s c 3"], counts, samples: int = SAMPLES_PER_SEGMENT,
                 xp=jnp) -> tuple[Float[Array, "s d 3"], Float[Array, "s d"]]:
     """Dense samples of every strand's spline and their cumulative arc length (flat past the
     tip). ``xp`` is jax.numpy (differentiable) or numpy (host-side building)."""
@@ -46,11 +46,12 @@ def dense_curve(points: Float[Array, "s c 3"], counts: np.ndarray, samples: int 
     curve = catmull_rom_segment(p0, p1, p2, p3, tau[None, None, :, None])  # (s, c-1, q, 3)
     curve = curve.reshape(points.shape[0], -1, 3)
     s = np.arange(points.shape[0])
-    tip = points[s, np.asarray(counts) - 1]
+    counts = xp.asarray(counts)
+    tip = points[s, counts - 1]
     curve = xp.concatenate([curve, tip[:, None]], axis=1)
     # A step is real while its segment index is below counts - 1.
     step_segment = np.arange(curve.shape[1] - 1) // samples
-    real = (step_segment[None, :] < (np.asarray(counts)[:, None] - 1)).astype(points.dtype)
+    real = (step_segment[None, :] < (counts[:, None] - 1)).astype(points.dtype)
     steps = curve[:, 1:] - curve[:, :-1]
     step_len = _safe_norm(steps, xp) * real
     cum = xp.concatenate([xp.zeros_like(step_len[:, :1]), xp.cumsum(step_len, axis=1)], axis=1)
@@ -62,6 +63,7 @@ def resample_by_arc_length(curve: Float[Array, "s d 3"], cum: Float[Array, "s d"
     """Positions at arc-length fractions ``t`` along strands ``strand`` (piecewise-linear in the
     dense curve, differentiable in the control points)."""
     total = cum[:, -1]
+    strand = jnp.asarray(strand)
     target = total[strand] * jnp.asarray(t, dtype=cum.dtype)
     rows = cum[strand]  # (n, d)
     hi = jnp.sum(rows < target[:, None], axis=1)  # first index with cum >= target

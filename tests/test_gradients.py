@@ -28,7 +28,7 @@ def setup():
         rng = np.random.default_rng(0)
         w = {k: jnp.asarray(rng.normal(size=(SIZE, SIZE) + extra)) for k, extra in
              (("composite", (4,)), ("highlight", ()), ("outline", ()))}
-        render = jax.jit(render_layers, static_argnums=(0, 1))
+        render = jax.jit(render_layers, static_argnums=1)
 
         def loss(hair_, shading_):
             L = render(layout, renderer.config, hair_, shading_, camera, sharp, order)

@@ -57,9 +57,9 @@ def specular_groups(layout: HairLayout, parts: Particles, shading: ShadingParams
     spec = specular_term(normal, tangent, shading.light_direction, ks=shading.ks, weight=shading.weight,
                          shininess=shading.shininess)
     member_weight = soft_membership(spec, shading.spec_threshold, softness)
-    marked = jax.lax.stop_gradient(spec > shading.spec_threshold)
-    strand = layout.spec_strand
-    first = np.r_[True, strand[1:] != strand[:-1]]
+    strand = jnp.asarray(layout.spec_strand)
+    marked = jax.lax.stop_gradient((spec > shading.spec_threshold) & (strand >= 0))
+    first = jnp.concatenate([jnp.ones(1, bool), strand[1:] != strand[:-1]])
     step = jnp.linalg.norm(jax.lax.stop_gradient(pos - jnp.roll(pos, 1, axis=0)), axis=-1)
     marked_prev = jnp.roll(marked, 1)
     start = marked & (first | ~marked_prev | (step > shading.merge_distance))
@@ -75,7 +75,7 @@ def specular_groups(layout: HairLayout, parts: Particles, shading: ShadingParams
     merged = jax.ops.segment_sum(w[:, None] * pos, seg, n)[:max_groups] / safe[:, None]
     tips = jax.ops.segment_sum(-tangent * member[:, None], seg, n)[:max_groups]
     tips = safe_normalize(tips, jnp.array([0.0, -1.0, 0.0], pos.dtype))
-    g_strand = jax.ops.segment_max(jnp.where(member, jnp.asarray(strand), -1), seg, n)[:max_groups]
+    g_strand = jax.ops.segment_max(jnp.where(member, strand, -1), seg, n)[:max_groups]
     g_strand = jnp.where(valid, g_strand, -1)
     strength = jnp.where(valid, wsum / jnp.maximum(count, 1), 0.0)
     dropped = jnp.maximum(jnp.sum(start) - max_groups, 0)

@@ -5,8 +5,9 @@
               -> composite: body, hair diffuse, highlight strips, outlines
 
 Draw order comes from :func:`diffhair.order.draw_order` on the host; everything else is one
-jitted function of (params, camera, sharpness, order) whose shapes are fixed by a
-:class:`RenderConfig`, so it compiles once per model and image size.
+jitted function of (layout, params, camera, sharpness, order) whose shapes are fixed by a
+:class:`RenderConfig` and the layout's sizes, so it compiles once per image size and model size
+(models padded to one size by :func:`diffhair.model.pad_model` share the compile).
 """
 
 from __future__ import annotations
@@ -99,7 +100,7 @@ class Layers(NamedTuple):
 
 
 def _splat_features(layout: HairLayout, parts, shading: ShadingParams, z) -> Float[Array, "n 6"]:
-    ids = jnp.asarray(layout.ids / _ID_STEP, parts.position.dtype)[layout.strand]
+    ids = jnp.asarray(layout.ids / _ID_STEP, parts.position.dtype)[jnp.asarray(layout.strand)]
     faded = ids * root_fade(parts.t)[:, None]
     ndotl = parts.normal @ shading.light_direction
     return jnp.concatenate([faded, ndotl[:, None], z[:, None]], axis=1)
@@ -221,6 +222,12 @@ def _larger(a: RenderConfig, b: RenderConfig) -> RenderConfig:
     return replace(a, **sizes)
 
 
+# Module-level jits: every Renderer of the same sizes reuses one compile.
+_render_jit = jax.jit(render_layers, static_argnums=1)
+_particles_jit = jax.jit(particles)
+_probe_jit = jax.jit(probe_sizes, static_argnums=1)
+
+
 class Renderer:
     """Renders one model at one image size: plans the static sizes from the first view and
     compiles once, computes the draw order on the host for every call, and, when a later view
@@ -233,9 +240,9 @@ class Renderer:
         self.config = config or RenderConfig(width, height, link=link)
         self._planned = config is not None
         self.grow = (config is None) if grow is None else grow
-        self._render = jax.jit(render_layers, static_argnums=(0, 1))
-        self._particles = jax.jit(particles, static_argnums=0)
-        self._probe = jax.jit(probe_sizes, static_argnums=(0, 1))
+        self._render = _render_jit
+        self._particles = _particles_jit
+        self._probe = _probe_jit
 
     def order(self, hair: HairParams, camera: Camera) -> np.ndarray:
         pos = np.asarray(self._particles(self.layout, hair).position)

@@ -4,7 +4,7 @@ The drawings are the project's own (MIT licence), drawn as SVG by hand and raste
 cairosvg, not by diffhair, so fitting them tests the fitter on pictures its renderer did not
 make. For every ``src/NAME.svg`` this writes ``NAME.png`` (or ``NAME.jpg`` where the SVG asks
 for it), and the ground-truth masks ``NAME.hair.png`` (visible hair, highlights included) and
-``NAME.highlight.png``, rendered from the same source with every shape flat black or white and
+``NAME.highlight.png``, and a line-art version ``NAME.lines.png`` (strokes only), rendered from the same source with every shape flat black or white and
 no strokes. Run: ``pip install cairosvg && python docs/drawings/make_drawings.py``.
 """
 
@@ -28,6 +28,18 @@ JPEG = {"swept": 88}
 def rasterize(svg: bytes) -> np.ndarray:
     png = cairosvg.svg2png(bytestring=svg)
     return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
+
+
+def line_art(root: ET.Element) -> bytes:
+    """The drawing's strokes only, black on white: what a line-art sketch of it would be."""
+    root = ET.fromstring(ET.tostring(root))
+    for el in root.iter():
+        if el.tag in SHAPES or el.tag == f"{SVG}g":
+            if el.get("stroke") not in (None, "none"):
+                el.set("stroke", "#000000")
+            if el.tag in SHAPES:
+                el.set("fill", "#ffffff")
+    return ET.tostring(root)
 
 
 def flat(root: ET.Element, black: set[str]) -> bytes:
@@ -58,6 +70,7 @@ def main() -> None:
             image.save(HERE / f"{name}.jpg", quality=JPEG[name])
         else:
             image.save(HERE / f"{name}.png")
+        Image.fromarray(rasterize(line_art(root))).convert("L").save(HERE / f"{name}.lines.png")
         for mask, classes in (("hair", {"hair", "highlight"}), ("highlight", {"highlight"})):
             m = rasterize(flat(root, classes))[..., 0] < 128
             Image.fromarray((m * 255).astype(np.uint8)).save(HERE / f"{name}.{mask}.png")
