@@ -45,6 +45,20 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--yaw", type=float, default=0.0, help="camera yaw in degrees (default 0: front)")
     r.add_argument("--pitch", type=float, default=0.0, help="camera pitch in degrees")
 
+    f = sub.add_parser("fit", help="fit a hairstyle to a drawing")
+    f.add_argument("drawing", metavar="DRAWING", help="PNG, JPEG or WebP: a cel drawing or line art")
+    _fit_arguments(f)
+    f.add_argument("--mode", choices=("color", "lines"), default="color",
+                   help="color: a cel drawing (tones, highlight, lines); lines: line art only")
+    f.add_argument("--head-box", metavar="X0,Y0,X1,Y1",
+                   help="pixel box of the head circle in the drawing (default: centred, 40%% of the shorter "
+                        "side, its centre at 45%% of the height)")
+    f.add_argument("--template", default="auto", help="initial template, or auto to try each (default)")
+    f.add_argument("--init", metavar="STYLE.json", help="start from this style file instead of a template")
+
+    d = sub.add_parser("demo", help="fit the bundled example drawing")
+    _fit_arguments(d, out_default="diffhair-demo")
+
     b = sub.add_parser("bench", help="measure the renderer on this machine")
     b.add_argument("--json", action="store_true", help="print one JSON object")
     b.add_argument("--only", choices=("jax",), help="run only this part")
@@ -52,16 +66,85 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _fit_arguments(p: argparse.ArgumentParser, out_default: str | None = None) -> None:
+    p.add_argument("--out", required=out_default is None, default=out_default, metavar="DIR",
+                   help="output folder" + (f" (default {out_default})" if out_default else ""))
+    p.add_argument("--steps", type=int, default=150, help="Adam steps (default 150)")
+    p.add_argument("--size", type=int, default=256, help="working resolution, longer side (default 256)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.npz")
+
+
+def _use_compile_cache() -> None:
+    """Keep compiled XLA programs between runs (DIFFHAIR_CACHE=off disables)."""
+    import os
+
+    where = os.environ.get("DIFFHAIR_CACHE", str(Path.home() / ".cache" / "diffhair" / "xla"))
+    if where.lower() in ("", "0", "off", "none"):
+        return
+    import jax
+
+    jax.config.update("jax_compilation_cache_dir", where)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
 def main(argv: list[str] | None = None) -> int:
+    import signal
+
     args = _parser().parse_args(argv)
+    # SIGTERM stops like Ctrl-C, so a fit can write its checkpoint.
+    previous = signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
-        return {"templates": _templates, "render": _render, "bench": _bench}[args.command](args)
+        if args.command in ("fit", "demo", "render"):
+            _use_compile_cache()
+        return {"templates": _templates, "render": _render, "bench": _bench, "fit": _fit,
+                "demo": _demo}[args.command](args)
     except DiffhairError as e:
         print(f"diffhair: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("diffhair: interrupted", file=sys.stderr)
         return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _fit(args, drawing=None, head_box=None) -> int:
+    from PIL import Image
+
+    from .camera import parse_head_box
+    from .fit import FitInterrupted, FitOptions, fit
+    from .style import load_style
+
+    drawing = Path(drawing or args.drawing)
+    init = load_style(args.init) if getattr(args, "init", None) else None
+    if head_box is None and getattr(args, "head_box", None):
+        try:
+            with Image.open(drawing) as im:
+                w, h = im.size
+        except (OSError, ValueError) as e:
+            raise DiffhairError(f"{drawing}: cannot read the image ({e})") from None
+        head_box = parse_head_box(args.head_box, w, h)
+    options = FitOptions(mode=getattr(args, "mode", "color"), head_box=head_box,
+                         template=getattr(args, "template", "auto"), init=init, steps=args.steps, size=args.size,
+                         seed=args.seed)
+    try:
+        fit(drawing, args.out, options, resume=args.resume)
+    except FitInterrupted as e:
+        print(f"diffhair: {e}", file=sys.stderr)
+        return 130
+    return 0
+
+
+#: The bundled example: docs/drawings/bob.png (MIT), with the head box of its SVG source.
+DEMO_HEAD_BOX = (151.0, 145.0, 361.0, 355.0)
+
+
+def _demo(args) -> int:
+    from importlib.resources import files
+
+    drawing = files("diffhair") / "data" / "demo.png"
+    return _fit(args, drawing=str(drawing), head_box=DEMO_HEAD_BOX)
 
 
 def _templates(args) -> int:

@@ -1,0 +1,7 @@
+"""diffhair.fit: fit a hairstyle to a drawing (SPEC 3). Installed from the repository's ``fit/``
+folder as ``diffhair.fit``; the core package never imports it."""
+
+from .run import FitInterrupted, FitOptions, FitResult, fit
+from .target import Target, load_drawing, prepare_target
+
+__all__ = ["FitInterrupted", "FitOptions", "FitResult", "Target", "fit", "load_drawing", "prepare_target"]

@@ -244,6 +244,10 @@ class Renderer:
         self._particles = _particles_jit
         self._probe = _probe_jit
 
+    def grid_tiles(self) -> int:
+        """Tiles in the image (the most any capacity needs)."""
+        return TileGrid(self.config.width, self.config.height).n_tiles
+
     def order(self, hair: HairParams, camera: Camera) -> np.ndarray:
         pos = np.asarray(self._particles(self.layout, hair).position)
         return draw_order(self.layout, pos, np.asarray(camera.eye)).astype(np.int32)

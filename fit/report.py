@@ -1,0 +1,68 @@
+"""A fit's outputs (SPEC 5): the style, the layers as PNGs, the comparison sheet, the loss plot
+and the JSON report; every file written atomically."""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+
+from diffhair.io import atomic_write_bytes, save_png
+from diffhair.style import Style, save_style
+
+from .metrics import boundary
+
+
+def compare_sheet(target_rgb: np.ndarray, composite: np.ndarray, coverage: np.ndarray, hair_mask: np.ndarray,
+                  background) -> np.ndarray:
+    """target | render (over the drawing's background colour) | overlay: the drawing faded, the
+    drawing's hair boundary in cyan and the render's in magenta."""
+    bg = np.asarray(background, dtype=np.float64).reshape(1, 1, 3)
+    a = composite[..., 3:]
+    render = composite[..., :3] * a + bg * (1.0 - a)
+    overlay = 0.55 + 0.45 * target_rgb
+    grow = lambda m: m | np.roll(m, 1, 0) | np.roll(m, 1, 1)  # noqa: E731
+    overlay[grow(boundary(hair_mask))] = (0.0, 0.75, 0.9)
+    overlay[grow(boundary(coverage > 0.5))] = (0.9, 0.0, 0.6)
+    gap = np.ones((target_rgb.shape[0], 8, 3))
+    return np.concatenate([target_rgb, gap, render, gap, overlay], axis=1)
+
+
+def loss_plot(history: dict, path: Path) -> None:
+    """Loss curves per term (log scale) against the step."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=100)
+    for name, values in history.items():
+        v = np.asarray(values, dtype=np.float64)
+        if len(v) and np.any(v > 0):
+            ax.plot(np.maximum(v, 1e-8), label=name, lw=2.0 if name == "total" else 1.0)
+    ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.set_ylabel("loss (unweighted terms)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def write_outputs(out: Path, target, style: Style, layers, rep: dict) -> None:
+    comp = np.asarray(layers.composite)
+    cov = np.asarray(layers.coverage)
+    save_style(style, out / "style.json")
+    save_png(out / "render.png", comp)
+    save_png(out / "hair.png", np.asarray(layers.hair))
+    save_png(out / "outline.png", np.asarray(layers.outline))
+    save_png(out / "highlight.png", np.asarray(layers.highlight))
+    bg = target.palette["background"][0] if target.palette.get("background") else (1.0, 1.0, 1.0)
+    save_png(out / "compare.png", compare_sheet(target.rgb, comp, cov, target.hair, bg))
+    loss_plot(rep["loss_history"], out / "loss.png")
+    atomic_write_bytes(out / "report.json", (json.dumps(rep, indent=2) + "\n").encode())

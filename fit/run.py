@@ -1,0 +1,449 @@
+"""``fit``: a drawing in, a fitted style and its report out (SPEC 3 and 5).
+
+    load + prepare target -> initial styles (a template, every template, or a style file),
+    coloured from the drawing's palette and padded to one size -> brief Adam trials, keep the
+    best -> Adam coarse to fine -> Levenberg-Marquardt on the shading -> renders, metrics and
+    plots at the drawing's resolution.
+
+Interrupting (Ctrl-C, SIGTERM) writes a checkpoint and the current style; ``resume=True``
+continues from the checkpoint.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from diffhair.camera import head_camera
+from diffhair.errors import DiffhairError
+from diffhair.io import atomic_write_bytes
+from diffhair.model import build, pad_model, particles, to_style
+from diffhair.order import draw_order
+from diffhair.render.pipeline import Renderer, RenderConfig, Sharpness, _larger, overflow
+from diffhair.render.tiles import TileGrid
+from diffhair.style import Style, save_style, style_to_dict
+from diffhair.templates import TEMPLATES, template
+
+from . import losses, report
+from .metrics import score
+from .optimise import TERMS, WEIGHTS, AdamStage, Problem, refine_shading, schedule
+from .params import FitParams
+from .target import Target, load_drawing, prepare_target
+
+CHECKPOINT = "checkpoint.npz"
+#: Adam steps each template gets in ``--template auto`` before the best is kept.
+TRIAL_STEPS = 10
+
+
+class FitInterrupted(Exception):
+    """The fit was interrupted; a checkpoint and the current style were written to ``out``."""
+
+    def __init__(self, out: Path):
+        super().__init__(f"interrupted; checkpoint and current style written to {out} (continue with --resume)")
+        self.out = out
+
+
+@dataclass
+class FitOptions:
+    mode: str = "color"
+    head_box: tuple[float, float, float, float] | None = None  # drawing pixels; None: default framing
+    template: str = "auto"  # a template name, or "auto"
+    init: Style | None = None  # start from this style instead of a template
+    steps: int = 150
+    size: int = 256  # working resolution (longer side)
+    seed: int = 0
+    refine: bool = True  # Levenberg-Marquardt on the shading after Adam
+    weights: dict = field(default_factory=dict)  # overrides of optimise.WEIGHTS
+
+    def fingerprint(self, drawing: bytes) -> dict:
+        d = {k: v for k, v in asdict(self).items() if k != "init"}
+        d["init"] = hashlib.sha256(json.dumps(style_to_dict(self.init)).encode()).hexdigest() if self.init else None
+        d["drawing"] = hashlib.sha256(drawing).hexdigest()
+        d["head_box"] = list(self.head_box) if self.head_box else None
+        return d
+
+
+@dataclass
+class FitResult:
+    style: Style
+    report: dict
+    target: Target
+    layers: object  # final Layers at the drawing's resolution
+
+
+# ----------------------------------------------------------------------------- set-up
+
+
+def _palette_style(style: Style, target: Target) -> Style:
+    """The initial style coloured from the drawing: hair tones, highlight, lines, skin."""
+    pal = target.palette
+    sh = style.shading
+    tones = sh.hair_tones
+    hair = [tuple(float(x) for x in c) for c in pal.get("hair", [])]
+    if hair:
+        k = len(tones.colors)
+        # Keep the template's tone count; spread the drawing's tones (dark to light) over it.
+        pick = np.round(np.linspace(0, len(hair) - 1, k)).astype(int)
+        tones = type(tones)(list(tones.thresholds), [hair[i] for i in pick])
+    spec = sh.specular
+    if pal.get("highlight"):
+        spec = type(spec)(**{**asdict(spec), "color": tuple(float(x) for x in pal["highlight"][0])})
+    outline = sh.outline
+    if pal.get("line"):
+        outline = type(outline)(outline.threshold, tuple(float(x) for x in pal["line"][0]))
+    skin = sh.skin_tones
+    if pal.get("skin"):
+        s = np.asarray(pal["skin"][0])
+        k = len(skin.colors)
+        skin = type(skin)(list(skin.thresholds), [tuple(float(x) for x in s * (0.85 + 0.15 * i / max(k - 1, 1)))
+                                                  for i in range(k)])
+    shading = type(sh)(**{**{f: getattr(sh, f) for f in sh.__dataclass_fields__}, "hair_tones": tones,
+                          "specular": spec, "outline": outline, "skin_tones": skin})
+    return style.replace(shading=shading)
+
+
+def _standard_sizes(styles: list[Style]) -> tuple[int, int, int]:
+    """Strands, control points and specular samples that every template (and these styles) fits in."""
+    sizes = []
+    for st in [template(n) for n in TEMPLATES] + styles:
+        layout, hair, _ = build(st, settle=False)
+        sizes.append((layout.n_strands, hair.points.shape[1], layout.n_specular))
+    return tuple(int(max(s[i] for s in sizes)) for i in range(3))
+
+
+def _bucket(x: int, m: int = 16) -> int:
+    """Round a capacity up to a step of a geometric ladder (ratio sqrt 2), so nearby fits share
+    compiled steps."""
+    if x <= m:
+        return m
+    k = math.ceil(2 * math.log2(x / m))
+    return int(m * math.ceil(2 ** (k / 2)))
+
+
+def _bucketed(c: RenderConfig, n_tiles: int, strip_tiles: int) -> RenderConfig:
+    from dataclasses import replace
+
+    return replace(c, max_rows=_bucket(c.max_rows), max_tiles=min(_bucket(c.max_tiles), n_tiles),
+                   max_chunks=_bucket(c.max_chunks, 2), max_groups=_bucket(c.max_groups),
+                   strip_max_rows=_bucket(c.strip_max_rows, 8), strip_max_tiles=min(_bucket(c.strip_max_tiles, 8),
+                                                                                     strip_tiles),
+                   strip_max_chunks=_bucket(c.strip_max_chunks, 2))
+
+
+class Candidate:
+    """One initial style, built, coloured and padded, with its Adam stage."""
+
+    def __init__(self, name: str, style: Style, target: Target, sizes, options: FitOptions):
+        self.name = name
+        self.style = _palette_style(style, target)
+        layout, hair, shading = build(self.style)
+        self.layout, self.hair0 = pad_model(layout, hair, *sizes)
+        self.shading0 = shading
+        w, h = target.work_size
+        self.camera = head_camera(w, h, head_center=self.style.head_center, head_radius=self.style.head_radius,
+                                  head_box=target.work_head_box())
+        weights = {**WEIGHTS[target.mode], **options.weights}
+        maps = {k: jnp.asarray(v) for k, v in target.maps.items()}
+        self.problem = Problem(self.layout, self.hair0, self.shading0, self.camera, maps,
+                               {k: jnp.asarray(weights[k], jnp.float32) for k in TERMS})
+        self.p0 = FitParams.start(self.hair0, self.shading0)
+        rng = np.random.default_rng(options.seed)
+        jitter = 1e-3 * rng.standard_normal(self.p0.offset.shape)
+        self.p0 = FitParams(**{**vars(self.p0), "offset": jnp.asarray(jitter, self.p0.offset.dtype)})
+        self.stage: AdamStage | None = None
+
+    def order(self) -> np.ndarray:
+        """Draw order of the current parameters (from the last step's particle positions)."""
+        pos = self.stage.positions
+        if pos is None:
+            hair, _ = self.stage.hair()
+            pos = _particles(self.layout, hair).position
+        return draw_order(self.layout, np.asarray(pos), np.asarray(self.camera.eye)).astype(np.int32)
+
+
+_particles = jax.jit(particles)
+
+
+def _plan(cands: list[Candidate], target: Target) -> RenderConfig:
+    w, h = target.work_size
+    renderer = Renderer(cands[0].layout, w, h)
+    sharp = Sharpness.soft()
+    config = None
+    for c in cands:
+        renderer.layout = c.layout
+        one = renderer.plan(c.hair0, c.shading0, c.camera, sharp, headroom=2.0)
+        config = one if config is None else _larger(config, one)
+    n_tiles = renderer.grid_tiles()
+    return _bucketed(config, n_tiles, n_tiles)
+
+
+# ----------------------------------------------------------------------------- the fit
+
+
+def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None, *, resume: bool = False,
+        progress: bool | None = None, log=print) -> FitResult:
+    """Fit a hairstyle to ``drawing`` and write every output to ``out`` (SPEC 5)."""
+    options = options or FitOptions()
+    t_start = time.perf_counter()
+    out = Path(out)
+    _check_out(out)
+    drawing = Path(drawing)
+    rgb = load_drawing(drawing)
+    if options.steps < 1 or options.steps > 100_000:
+        raise DiffhairError(f"--steps {options.steps}: expected 1 to 100000")
+    if not 32 <= options.size <= 2048:
+        raise DiffhairError(f"--size {options.size}: expected 32 to 2048 working pixels")
+    if options.template != "auto" and options.template not in TEMPLATES:
+        raise DiffhairError(f"--template {options.template}: expected auto or one of {', '.join(TEMPLATES)}")
+    target = prepare_target(rgb, options.mode, options.head_box, options.size, name=str(drawing))
+    clock = _Clock(t_start)
+    clock.lap("prepare")
+    fingerprint = options.fingerprint(drawing.read_bytes())
+
+    ckpt = _load_checkpoint(out / CHECKPOINT, fingerprint) if resume else None
+    if options.init is not None:
+        names = [("init", options.init)]
+    elif ckpt is not None:
+        names = [(ckpt["template"], template(ckpt["template"]))]
+    elif options.template == "auto":
+        names = [(n, template(n)) for n in TEMPLATES]
+    else:
+        names = [(options.template, template(options.template))]
+    sizes = _standard_sizes([st for n, st in names if n == "init"])
+    cands = [Candidate(n, st, target, sizes, options) for n, st in names]
+    clock.lap("build")
+    config = _plan(cands, target)
+    clock.lap("plan")
+    history: list[dict] = []
+    step = 0
+    if ckpt is not None:
+        cand = cands[0]
+        cand.stage = AdamStage(cand.problem, config, cand.p0)
+        cand.stage.p, cand.stage.state = _restore(ckpt, cand.stage.p, cand.stage.state)
+        history, step = ckpt["history"], ckpt["step"]
+        log(f"resuming at step {step} of {options.steps} ({cand.name})")
+
+    bar = _progress(options.steps, progress)
+    bar.update(step)
+    cand = cands[0]
+    try:
+        if ckpt is None:
+            # Brief trials of every candidate; keep the one that matches best.
+            trials = {}
+            n_trial = min(TRIAL_STEPS, options.steps) if len(cands) > 1 else 0
+            for c in cands:
+                c.stage = AdamStage(c.problem, config, c.p0)
+                h: list[dict] = []
+                for i in range(n_trial):
+                    config = _step(c, schedule(i, options.steps), h, config)
+                trials[c.name] = _image_loss(h[-1]) if h else 0.0
+                if len(cands) > 1:
+                    bar.set_description(f"trial {c.name}")
+                c.history = h
+            cand = min(cands, key=lambda c: trials[c.name])
+            clock.lap("trials")
+            history, step = cand.history, n_trial
+            bar.update(n_trial)
+            if len(cands) > 1:
+                log("template trials: " + ", ".join(f"{n} {v:.5f}" for n, v in trials.items()) + f" -> {cand.name}")
+        bar.set_description(cand.name)
+        for i in range(step, options.steps):
+            config = _step(cand, schedule(i, options.steps), history, config)
+            bar.update(1)
+            bar.set_postfix(loss=f"{history[-1]['total']:.4f}")
+            if (i + 1) % 25 == 0:
+                _save_checkpoint(out, cand, history, i + 1, fingerprint)
+    except KeyboardInterrupt:
+        bar.close()
+        _save_checkpoint(out, cand, history, len(history), fingerprint)
+        hair, shading = cand.stage.hair()
+        save_style(to_style(cand.style, cand.layout, hair, shading), out / "style.json")
+        raise FitInterrupted(out) from None
+    bar.close()
+    _save_checkpoint(out, cand, history, options.steps, fingerprint)
+    clock.lap("adam")
+
+    hair, shading = cand.stage.hair()
+    refine = {}
+    if options.refine and target.mode == "color":
+        shading, refine = refine_shading(cand.layout, hair, shading, cand.camera, cand.problem.maps)
+    clock.lap("refine")
+    style = to_style(cand.style, cand.layout, hair, shading)
+    result = _finish(out, target, cand, style, hair, shading, history, refine, options, clock, config)
+    log(f"fitted {cand.name} in {result.report['seconds']:.1f} s: hair IoU {result.report['hair_iou']:.3f}, "
+        f"silhouette chamfer {result.report['silhouette_chamfer_px']:.2f} px -> {out}")
+    return result
+
+
+def _step(c: Candidate, sched, history: list, config: RenderConfig, log=print) -> RenderConfig:
+    loss, terms, stats = c.stage.step(sched, c.order())
+    if overflow(stats):
+        hair, _ = c.stage.hair()
+        # The shape grew past the planned capacities: plan again (one recompile), never drop.
+        w, h = config.width, config.height
+        r = Renderer(c.layout, w, h, config=config)
+        _, shading = c.stage.hair()
+        bigger = _bucketed(_larger(config, r.plan(hair, shading, c.camera, Sharpness.of(sched.sharpness),
+                                                  headroom=1.6)), r.grid_tiles(), r.grid_tiles())
+        c.stage.retarget(bigger)
+        config = bigger
+        log(f"{c.name}: the hair outgrew the renderer's capacities at step {len(history)} "
+            f"({', '.join(f'{k} {int(stats[k])}' for k in ('dropped_splats', 'clipped_splats', 'dropped_strip_segments', 'dropped_groups') if int(stats[k]))}); "
+            "planned larger ones (one recompile)")
+    history.append({"total": loss, **terms, "level": sched.level})
+    return config
+
+
+def _image_loss(h: dict) -> float:
+    w = WEIGHTS["color"]
+    return sum(w[k] * h[k] for k in ("coverage", "outline", "tone", "highlight"))
+
+
+def _scaled(config: RenderConfig, w: int, h: int) -> RenderConfig:
+    """Capacities for the same view at a larger size, without probing it: a tile of the larger
+    image lies inside one tile of the smaller, so it holds no more splats; the number of tiles
+    and rows grows at most with the area, the span with the side."""
+    from dataclasses import replace
+
+    k = max(w / config.width, h / config.height)
+    n_tiles = TileGrid(w, h).n_tiles
+    area = math.ceil(k * k) + 1
+    return replace(config, width=w, height=h, max_rows=config.max_rows * area,
+                   max_tiles=min(config.max_tiles * area, n_tiles), span=math.ceil(config.span * k) + 1,
+                   strip_max_rows=config.strip_max_rows * area,
+                   strip_max_tiles=min(config.strip_max_tiles * area, n_tiles),
+                   strip_span=math.ceil(config.strip_span * k) + 1)
+
+
+def _finish(out: Path, target: Target, cand: Candidate, style: Style, hair, shading, history, refine,
+            options: FitOptions, clock: "_Clock", config: RenderConfig) -> FitResult:
+    """Render at the drawing's size, score, and write every output."""
+    w, h = target.size
+    camera = head_camera(w, h, head_center=style.head_center, head_radius=style.head_radius,
+                         head_box=target.head_box)
+    layers = Renderer(cand.layout, w, h, config=_scaled(config, w, h), grow=True)(hair, shading, camera,
+                                                                                 Sharpness.hard())
+    clock.lap("final_render")
+    metrics = score(np.asarray(layers.coverage), np.asarray(layers.outline), np.asarray(layers.highlight),
+                    target.hair, target.lines, target.highlight)
+    geo = losses.plausibility(np.asarray(hair.points), cand.layout.counts, style.head_center, style.head_radius)
+    base = losses.plausibility(np.asarray(cand.hair0.points), cand.layout.counts, style.head_center,
+                               style.head_radius)
+    real = cand.layout.real_strands
+    rep = {
+        **metrics,
+        "seconds": time.perf_counter() - clock.start,
+        "timings_s": clock.laps,
+        "steps": len(history),
+        "template": cand.name,
+        "mode": target.mode,
+        "drawing_size": [w, h],
+        "working_size": list(target.work_size),
+        "head_box": list(target.head_box),
+        "palette": {k: [list(map(float, c)) for c in v] for k, v in target.palette.items()
+                    if k != "hair_area" and isinstance(v, list)},
+        "refine": refine,
+        "plausibility": {
+            "points_inside_head": geo["inside_head"],
+            "length_ratio": [float(x) for x in _range(geo["length"][real] / np.maximum(base["length"][real], 1e-9))],
+            "turning_change_rad": [float(x) for x in _range(geo["turning"][real] - base["turning"][real])],
+        },
+        "options": {k: v for k, v in options.fingerprint(b"").items() if k not in ("drawing",)},
+        "loss_history": {k: [float(hh[k]) for hh in history] for k in ("total",) + TERMS},
+    }
+    report.write_outputs(out, target, style, layers, rep)
+    return FitResult(style, rep, target, layers)
+
+
+class _Clock:
+    def __init__(self, start: float):
+        self.start = self.last = start
+        self.laps: dict[str, float] = {}
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self.laps[name] = round(now - self.last, 3)
+        self.last = now
+
+
+def _range(x: np.ndarray) -> tuple[float, float]:
+    return (float(np.min(x)), float(np.max(x))) if len(x) else (1.0, 1.0)
+
+
+# ----------------------------------------------------------------------------- files
+
+
+def _check_out(out: Path) -> None:
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise DiffhairError(f"--out {out}: cannot create the folder ({e.strerror or e})") from None
+    if not out.is_dir():
+        raise DiffhairError(f"--out {out}: not a folder")
+    probe = out / ".diffhair-write-test"
+    try:
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as e:
+        raise DiffhairError(f"--out {out}: folder is not writable ({e.strerror or e})") from None
+
+
+def _save_checkpoint(out: Path, cand: Candidate, history: list, step: int, fingerprint: dict) -> None:
+    import io
+
+    p_leaves = jax.tree.leaves(cand.stage.p)
+    s_leaves = jax.tree.leaves(cand.stage.state)
+    arrays = {f"p{i}": np.asarray(x) for i, x in enumerate(p_leaves)}
+    arrays |= {f"s{i}": np.asarray(x) for i, x in enumerate(s_leaves)}
+    meta = {"fingerprint": fingerprint, "template": cand.name, "step": step, "history": history,
+            "n_p": len(p_leaves), "n_s": len(s_leaves)}
+    buf = io.BytesIO()
+    np.savez(buf, meta=np.frombuffer(json.dumps(meta).encode(), np.uint8), **arrays)
+    atomic_write_bytes(out / CHECKPOINT, buf.getvalue())
+
+
+def _load_checkpoint(path: Path, fingerprint: dict) -> dict | None:
+    if not path.exists():
+        raise DiffhairError(f"--resume: no checkpoint at {path}")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(bytes(z["meta"]).decode())
+            meta["p"] = [z[f"p{i}"] for i in range(meta["n_p"])]
+            meta["s"] = [z[f"s{i}"] for i in range(meta["n_s"])]
+    except (OSError, ValueError, KeyError, json.JSONDecodeError) as e:
+        raise DiffhairError(f"--resume: {path} is not a diffhair checkpoint ({e})") from None
+    if meta["fingerprint"] != fingerprint:
+        diff = sorted(k for k in fingerprint if meta["fingerprint"].get(k) != fingerprint[k])
+        raise DiffhairError(f"--resume: {path} belongs to another fit (differs in {', '.join(diff)})")
+    return meta
+
+
+def _restore(ckpt: dict, p, state):
+    def fill(tree, leaves):
+        treedef = jax.tree.structure(tree)
+        old = jax.tree.leaves(tree)
+        if len(old) != len(leaves) or any(np.shape(a) != np.shape(b) for a, b in zip(old, leaves)):
+            raise DiffhairError("--resume: the checkpoint does not match this version's model")
+        return jax.tree.unflatten(treedef, [jnp.asarray(b, dtype=jnp.asarray(a).dtype) for a, b in zip(old, leaves)])
+
+    return fill(p, ckpt["p"]), fill(state, ckpt["s"])
+
+
+def _progress(total: int, enabled: bool | None):
+    from tqdm import tqdm
+
+    if enabled is None:
+        enabled = sys.stderr.isatty()
+    return tqdm(total=total, disable=not enabled, unit="step", dynamic_ncols=True, leave=False)
+
+
+__all__ = ["FitInterrupted", "FitOptions", "FitResult", "fit"]
