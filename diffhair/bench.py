@@ -6,6 +6,10 @@ the composite and the highlight layer from a target rendered with other shading.
 times render + loss, ``jax_fwd_bwd_ms`` its value and gradient with respect to every hair and
 shading parameter; both include the host-side draw order, median of ``repeats`` runs after
 warm-up. ``jax_compile_s`` is the first call of the gradient, capacity planning included.
+
+Demo (SPEC 7): ``diffhair demo`` with default settings in the same process, with no compile
+cache on disk: ``demo_s`` its wall time, ``demo_compile_s`` the part spent tracing, lowering and
+compiling (``diffhair.fit.bench``; the CLI adds them, the core never imports the fit).
 """
 
 from __future__ import annotations
@@ -48,6 +52,21 @@ def splats_per_pixel(items: dict, aa_px: float, coverage: np.ndarray) -> float:
 
 
 def run_bench(only: str | None = None, repeats: int = 7) -> dict:
+    import jax
+
+    result: dict = {"machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
+                    "jax_backend": jax.default_backend(), "jax_version": jax.__version__}
+    if only in (None, "jax"):
+        result.update(_jax_bench(repeats))
+    result["peak_rss_mb"] = peak_rss_mb()
+    return result
+
+
+def peak_rss_mb() -> float:
+    return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1)
+
+
+def _jax_bench(repeats: int) -> dict:
     import equinox as eqx
     import jax
     import jax.numpy as jnp
@@ -58,8 +77,7 @@ def run_bench(only: str | None = None, repeats: int = 7) -> dict:
     from .render.splat import project_splats
     from .templates import template
 
-    result: dict = {"machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
-                    "jax_backend": jax.default_backend(), "jax_version": jax.__version__}
+    result: dict = {}
     style = template(BENCH_TEMPLATE)
     layout, hair, shading = build(style)
     size = BENCH_SIZE
@@ -106,7 +124,6 @@ def run_bench(only: str | None = None, repeats: int = 7) -> dict:
         "tile_pairs": int(stats["tile_pairs"]), "rows": config.max_rows, "chunk": config.chunk,
         "overflow": overflow(stats),
     })
-    result["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1)
     return result
 
 
@@ -118,6 +135,9 @@ def format_table(result: dict) -> str:
         "hair_coverage": "hair coverage (fraction of pixels)",
         "splats_per_pixel": "splats per covered pixel (mean)",
         "overflow": "capacity overflow (must be 0)",
+        "demo_s": "diffhair demo (fit, 512x512, cold), s",
+        "demo_compile_s": "  of which tracing + compiling, s",
+        "demo_hair_iou": "  its hair IoU",
         "peak_rss_mb": "peak memory, MB",
     }
     lines = [f"diffhair bench on {result.get('machine')} (JAX {result.get('jax_version')}, "

@@ -61,7 +61,7 @@ def _parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("bench", help="measure the renderer on this machine")
     b.add_argument("--json", action="store_true", help="print one JSON object")
-    b.add_argument("--only", choices=("jax",), help="run only this part")
+    b.add_argument("--only", choices=("jax", "demo"), help="run only this part")
     b.add_argument("--repeats", type=int, default=7, help="timed runs per figure (median)")
     return p
 
@@ -140,6 +140,13 @@ def _fit(args, drawing=None, head_box=None) -> int:
 DEMO_HEAD_BOX = (151.0, 145.0, 361.0, 355.0)
 
 
+def demo_bench() -> dict:
+    """``diffhair bench``'s demo figures (the CLI is where the core and diffhair.fit meet)."""
+    from .fit.bench import run_demo_bench
+
+    return run_demo_bench()
+
+
 def _demo(args) -> int:
     from importlib.resources import files
 
@@ -198,9 +205,12 @@ def _render(args) -> int:
 def _bench(args) -> int:
     import json
 
-    from .bench import format_table, run_bench
+    from .bench import format_table, peak_rss_mb, run_bench
 
     result = run_bench(only=args.only, repeats=max(1, args.repeats))
+    if args.only in (None, "demo"):
+        result.update(demo_bench())
+        result["peak_rss_mb"] = peak_rss_mb()
     print(json.dumps(result) if args.json else format_table(result))
     return 0
 

@@ -267,6 +267,24 @@ def _dense_points(style: Style) -> list[np.ndarray]:
     return out
 
 
+def particle_counts(style: Style) -> np.ndarray:
+    """Particles of each strand: shares of the style's total in proportion to strand length."""
+    lengths = np.array([np.linalg.norm(np.diff(np.asarray(s.points), axis=0), axis=1).sum() for s in style.strands])
+    return allocate_particles(lengths, style.particles)
+
+
+def specular_samples(n: int, ratio: float) -> np.ndarray:
+    """Which of a strand's ``n`` particles are specular samples (evenly spread, ends included)."""
+    q = max(2, int(round(ratio * n)))
+    return np.unique(np.round(np.linspace(0, n - 1, q)).astype(int))
+
+
+def model_sizes(style: Style) -> tuple[int, int, int]:
+    """(strands, control points, specular samples) that :func:`build` makes of a style."""
+    spec = sum(len(specular_samples(n, style.specular_ratio)) for n in particle_counts(style))
+    return len(style.strands), max(len(s.points) for s in style.strands), int(spec)
+
+
 def build(style: Style, dtype=jnp.float32, *, settle: bool = True) -> tuple[HairLayout, HairParams, ShadingParams]:
     """Turn a validated style into its static layout and differentiable parameters.
 
@@ -284,16 +302,11 @@ def build(style: Style, dtype=jnp.float32, *, settle: bool = True) -> tuple[Hair
         padded[i, len(p):] = p[-1]
     if settle:
         padded = settle_outside(padded, counts, style.head_center, style.head_radius)
-    lengths = np.array([np.linalg.norm(np.diff(s.points, axis=0), axis=1).sum() for s in strands])
-    size = allocate_particles(lengths, style.particles)
+    size = particle_counts(style)
     first = np.concatenate([[0], np.cumsum(size)[:-1]])
     strand = np.repeat(np.arange(len(strands)), size)
     t = np.concatenate([particle_fractions(n, style.shift_x) for n in size])
-    spec = []
-    for i, n in enumerate(size):
-        q = max(2, int(round(style.specular_ratio * n)))
-        spec.append(first[i] + np.unique(np.round(np.linspace(0, n - 1, q)).astype(int)))
-    spec_index = np.concatenate(spec)
+    spec_index = np.concatenate([first[i] + specular_samples(n, style.specular_ratio) for i, n in enumerate(size)])
     center = np.asarray(style.head_center, dtype=np.float64)
     roots = padded[:, 0]
     left, right = find_neighbours(roots, center)

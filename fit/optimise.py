@@ -186,7 +186,7 @@ def shading_residuals(v: ShadeVars, args) -> jnp.ndarray:
 def visible_particles(layout: HairLayout, hair: HairParams, camera: Camera) -> np.ndarray:
     """Which particles the camera sees (host numpy): nearest in a z-buffer of the billboard
     discs, and not behind the head sphere."""
-    parts = particles(layout, hair)
+    parts = _particles_jit(layout, hair)
     uv, z = (np.asarray(a, np.float64) for a in camera.project(parts.position))
     r = np.maximum(0.5 * np.asarray(parts.width) * np.asarray(camera.pixel_scale(jnp.asarray(z))), 0.5)
     w, h = camera.width, camera.height
@@ -216,7 +216,7 @@ def refine_shading(layout: HairLayout, hair: HairParams, shading: ShadingParams,
                    maps: dict, max_steps: int = 20) -> tuple[ShadingParams, dict]:
     """Levenberg-Marquardt (optimistix) on :func:`shading_residuals`, for the particles the
     camera sees, with the drawing's values where each lands."""
-    parts = particles(layout, hair)
+    parts = _particles_jit(layout, hair)
     uv, z = camera.project(parts.position)
     seen = jnp.asarray(visible_particles(layout, hair, camera))
     # The drawing's tone at each particle, as "lit past threshold k" indicators.
@@ -233,9 +233,9 @@ def refine_shading(layout: HairLayout, hair: HairParams, shading: ShadingParams,
     v0 = ShadeVars(shading.light_direction, shading.hair_thresholds, shading.weight,
                    jnp.log(shading.shininess), shading.spec_threshold)
     args = (layout, parts, shading, tone_target, tone_seen, high_target, spec_seen, jnp.asarray(0.05, uv.dtype))
-    before = float(jnp.sum(shading_residuals(v0, args) ** 2))
+    before = float(_cost(v0, args))
     v, n_steps = _solve(v0, args, max_steps)
-    after = float(jnp.sum(shading_residuals(v, args) ** 2))
+    after = float(_cost(v, args))
     if not np.isfinite(after) or after > before:  # keep the better of the two
         v, after = v0, before
     light = v.light / jnp.linalg.norm(v.light)
@@ -243,6 +243,14 @@ def refine_shading(layout: HairLayout, hair: HairParams, shading: ShadingParams,
                       shading, (light, jnp.sort(v.hair_thresholds), jnp.clip(v.weight, 0.0, 1.0),
                                 jnp.exp(v.log_shininess), v.spec_threshold))
     return out, {"residual_before": before, "residual_after": after, "steps": int(n_steps)}
+
+
+_particles_jit = jax.jit(particles)
+
+
+@jax.jit
+def _cost(v, args):
+    return jnp.sum(shading_residuals(v, args) ** 2)
 
 
 @functools.partial(jax.jit, static_argnums=2)

@@ -11,6 +11,7 @@ continues from the checkpoint.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -26,7 +27,7 @@ import numpy as np
 from diffhair.camera import head_camera
 from diffhair.errors import DiffhairError
 from diffhair.io import atomic_write_bytes
-from diffhair.model import build, pad_model, particles, to_style
+from diffhair.model import build, model_sizes, pad_model, particles, to_style
 from diffhair.order import draw_order
 from diffhair.render.pipeline import Renderer, RenderConfig, Sharpness, _larger, overflow
 from diffhair.render.tiles import TileGrid
@@ -111,12 +112,14 @@ def _palette_style(style: Style, target: Target) -> Style:
     return style.replace(shading=shading)
 
 
+@functools.lru_cache(maxsize=1)
+def _template_sizes() -> tuple[tuple[int, int, int], ...]:
+    return tuple(model_sizes(template(n)) for n in TEMPLATES)
+
+
 def _standard_sizes(styles: list[Style]) -> tuple[int, int, int]:
     """Strands, control points and specular samples that every template (and these styles) fits in."""
-    sizes = []
-    for st in [template(n) for n in TEMPLATES] + styles:
-        layout, hair, _ = build(st, settle=False)
-        sizes.append((layout.n_strands, hair.points.shape[1], layout.n_specular))
+    sizes = list(_template_sizes()) + [model_sizes(st) for st in styles]
     return tuple(int(max(s[i] for s in sizes)) for i in range(3))
 
 
@@ -190,8 +193,11 @@ def _plan(cands: list[Candidate], target: Target) -> RenderConfig:
 
 
 def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None, *, resume: bool = False,
-        progress: bool | None = None, log=print) -> FitResult:
-    """Fit a hairstyle to ``drawing`` and write every output to ``out`` (SPEC 5)."""
+        progress: bool | None = None, log=print, on_step=None) -> FitResult:
+    """Fit a hairstyle to ``drawing`` and write every output to ``out`` (SPEC 5).
+
+    ``on_step(step, history)`` is called after every main-stage step (for progress hooks);
+    ``log`` receives the few lines a fit prints."""
     options = options or FitOptions()
     t_start = time.perf_counter()
     out = Path(out)
@@ -244,7 +250,7 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
                 c.stage = AdamStage(c.problem, config, c.p0)
                 h: list[dict] = []
                 for i in range(n_trial):
-                    config = _step(c, schedule(i, options.steps), h, config)
+                    config = _step(c, schedule(i, options.steps), h, config, log)
                 trials[c.name] = _image_loss(h[-1]) if h else 0.0
                 if len(cands) > 1:
                     bar.set_description(f"trial {c.name}")
@@ -257,9 +263,11 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
                 log("template trials: " + ", ".join(f"{n} {v:.5f}" for n, v in trials.items()) + f" -> {cand.name}")
         bar.set_description(cand.name)
         for i in range(step, options.steps):
-            config = _step(cand, schedule(i, options.steps), history, config)
+            config = _step(cand, schedule(i, options.steps), history, config, log)
             bar.update(1)
             bar.set_postfix(loss=f"{history[-1]['total']:.4f}")
+            if on_step is not None:
+                on_step(i + 1, history)
             if (i + 1) % 25 == 0:
                 _save_checkpoint(out, cand, history, i + 1, fingerprint)
     except KeyboardInterrupt:

@@ -99,6 +99,14 @@ def _line_radius(h: int, w: int) -> int:
     return max(2, int(round(min(h, w) / 128)))
 
 
+def _head_disc(box, h, w) -> np.ndarray:
+    """Pixels inside the circle inscribed in the head box."""
+    x0, y0, x1, y1 = box
+    yy, xx = np.mgrid[0:h, 0:w]
+    r = 0.5 * min(x1 - x0, y1 - y0)
+    return (xx + 0.5 - 0.5 * (x0 + x1)) ** 2 + (yy + 0.5 - 0.5 * (y0 + y1)) ** 2 < r * r
+
+
 def _face_probe(box, h, w) -> tuple[slice, slice]:
     """The lower middle of the head box: cheeks and chin, rarely covered by hair."""
     x0, y0, x1, y1 = box
@@ -166,6 +174,7 @@ def _classify_color(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray, dict]
     role = np.full(k, HAIR)
     role[np.bincount(border, minlength=k).argmax()] = BACKGROUND
     radius = _line_radius(h, w)
+    extra_highlight: list[np.ndarray] = []
     for j in range(k):
         m = index == j
         if role[j] == BACKGROUND or centres[j, 0] > 50 or not m.any():
@@ -178,6 +187,18 @@ def _classify_color(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray, dict]
     probe[role != HAIR] = -1
     if probe.max() > 0:
         role[probe.argmax()] = SKIN
+    if (role == SKIN).any():
+        # Shaded skin: other colours of the skin's hue that lie mostly on the head.
+        j_skin = int(np.nonzero(role == SKIN)[0][0])
+        on_head = _head_disc(box, h, w)
+        for j in np.nonzero(role == HAIR)[0]:
+            m = index == j
+            ab = np.linalg.norm(centres[j, 1:] - centres[j_skin, 1:])
+            if not (ab < 12 and m.any() and on_head[m].mean() > 0.6):
+                continue
+            ring = ndimage.binary_dilation(m, iterations=3) & ~m
+            if (index[ring] == j_skin).mean() > 0.3:  # it borders the skin, not just hair
+                role[j] = SKIN
     hair = np.nonzero(role == HAIR)[0]
     if len(hair) >= 2:
         area = np.array([(index == j).sum() for j in hair])
@@ -194,6 +215,19 @@ def _classify_color(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray, dict]
         m = index == j
         unsure |= m & ~ndimage.binary_opening(m, morphology.disk(1))
     labels = _fill_from_regions(labels, unsure)
+    # A highlight as light as the background shows as background enclosed by hair.
+    if not (role == HIGHLIGHT).any():
+        regions, n = ndimage.label(labels == BACKGROUND)
+        edge = np.unique(np.concatenate([regions[0], regions[-1], regions[:, 0], regions[:, -1]]))
+        for r in range(1, n + 1):
+            if r in edge:
+                continue
+            m = regions == r
+            ring = ndimage.binary_dilation(m, iterations=2) & ~m
+            if (labels[ring] == HAIR).mean() > 0.5:
+                labels[m] = HIGHLIGHT
+                role_color = centres[np.bincount(index[m], minlength=k).argmax()]
+                extra_highlight.append(role_color)
     rgb_of = color.lab2rgb(centres[None])[0]
     tones = sorted((j for j in range(k) if role[j] == HAIR), key=lambda j: centres[j, 0])
     palette = {
@@ -201,7 +235,8 @@ def _classify_color(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray, dict]
         "skin": [rgb_of[j] for j in range(k) if role[j] == SKIN],
         "hair": [rgb_of[j] for j in tones],
         "hair_area": [float((index == j).sum()) for j in tones],
-        "highlight": [rgb_of[j] for j in range(k) if role[j] == HIGHLIGHT],
+        "highlight": [rgb_of[j] for j in range(k) if role[j] == HIGHLIGHT]
+        + [color.lab2rgb(c[None, None])[0, 0] for c in extra_highlight[:1]],
         "line": [rgb_of[j] for j in range(k) if role[j] == LINE],
     }
     flat = rgb_of[index]  # the drawing with every pixel at its palette colour

@@ -1,10 +1,17 @@
 import os
+import tempfile
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# One compile cache for the session and the CLI runs it starts (fits share compiled steps).
+os.environ.setdefault("DIFFHAIR_CACHE", tempfile.mkdtemp(prefix="diffhair-test-xla-"))
 
+import jax  # noqa: E402
 import pytest  # noqa: E402
 
 from diffhair import build, template  # noqa: E402
+
+jax.config.update("jax_compilation_cache_dir", os.environ["DIFFHAIR_CACHE"])
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 
 @pytest.fixture(scope="session")

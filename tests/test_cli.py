@@ -1,6 +1,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -70,7 +71,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, args, needle):
 
 @pytest.mark.slow
 def test_bench_json_reports_the_spec_figures():
-    r = subprocess.run([sys.executable, "-m", "diffhair.cli", "bench", "--json", "--repeats", "2"],
+    r = subprocess.run([sys.executable, "-m", "diffhair.cli", "bench", "--json", "--only", "jax", "--repeats", "2"],
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout.strip().splitlines()[-1])
@@ -79,3 +80,33 @@ def test_bench_json_reports_the_spec_figures():
         assert key in d
     assert d["particles"] == 2000 and d["size"] == 256 and d["overflow"] == 0
     assert d["hair_coverage"] > 0.2 and d["splats_per_pixel"] > 5
+
+
+def _cli(*args, cwd=None):
+    r = subprocess.run([sys.executable, "-m", "diffhair.cli", *args], capture_output=True, text=True, cwd=cwd)
+    return r.returncode, r.stderr.strip().splitlines()
+
+
+def test_fit_answers_bad_input_with_one_line(tmp_path):
+    corrupt = tmp_path / "corrupt.png"
+    corrupt.write_bytes(b"\x89PNG\r\n\x1a\n" + b"\x00" * 40)
+    white = tmp_path / "white.png"
+    Image.fromarray(np.full((64, 64, 3), 255, np.uint8)).save(white)
+    drawing = Path(__file__).resolve().parents[1] / "docs" / "drawings" / "bob.png"
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    cases = [
+        (["fit", str(corrupt), "--out", str(tmp_path / "o1")], "corrupt.png"),
+        (["fit", str(white), "--out", str(tmp_path / "o2")], "no hair"),
+        (["fit", str(drawing), "--out", str(tmp_path / "o3"), "--head-box", "400,400,900,900"], "--head-box"),
+        (["fit", str(drawing), "--out", str(tmp_path / "o4"), "--head-box", "1,2,3"], "--head-box"),
+        (["fit", str(drawing), "--out", str(blocker / "sub")], "--out"),
+        (["fit", str(tmp_path / "missing.png"), "--out", str(tmp_path / "o5")], "missing.png"),
+        (["fit", str(drawing), "--out", str(tmp_path / "o6"), "--template", "afro"], "--template"),
+        (["fit", str(drawing), "--out", str(tmp_path / "o7"), "--resume"], "checkpoint"),
+    ]
+    for args, needle in cases:
+        code, err = _cli(*args)
+        assert code == 2 and len(err) == 1, (args, err)
+        assert err[0].startswith("diffhair: error:") and needle in err[0], (args, err)
+    assert not (tmp_path / "o2" / "style.json").exists()

@@ -1,0 +1,253 @@
+"""Fitting (SPEC 3): target preparation against ground truth, metrics, each loss term, recovery of
+a known style, the example drawings scored against their SVG masks, 3D plausibility, resume."""
+
+import dataclasses
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from PIL import Image
+
+from diffhair.camera import head_camera
+from diffhair.fit import FitOptions, fit, load_drawing, prepare_target
+from diffhair.fit import losses
+from diffhair.fit.metrics import chamfer, iou, silhouette_chamfer
+from diffhair.fit.optimise import TERMS, AdamStage, schedule
+from diffhair.fit.run import Candidate, _plan, _standard_sizes
+from diffhair.io import save_png
+from diffhair.model import build, particles
+from diffhair.render import Renderer, Sharpness
+from diffhair.style import load_style
+from diffhair.templates import template
+
+DRAWINGS = Path(__file__).resolve().parents[1] / "docs" / "drawings"
+#: Head boxes of the example drawings (from their SVG sources) and their files.
+EXAMPLES = {"bob": ("bob.png", (151, 145, 361, 355)), "long": ("long.png", (161, 120, 351, 310)),
+            "swept": ("swept.jpg", (150, 140, 330, 320))}
+
+
+def _mask(path: Path) -> np.ndarray:
+    return np.asarray(Image.open(path).convert("L")) > 127
+
+
+def _centroid(m: np.ndarray) -> np.ndarray:
+    y, x = np.nonzero(m)
+    return np.array([x.mean(), y.mean()])
+
+
+# ----------------------------------------------------------------------------- target and metrics
+
+
+@pytest.mark.parametrize("name", list(EXAMPLES))
+def test_target_classes_match_the_svg_ground_truth(name):
+    file, box = EXAMPLES[name]
+    hair, high = _mask(DRAWINGS / f"{name}.hair.png"), _mask(DRAWINGS / f"{name}.highlight.png")
+    t = prepare_target(load_drawing(DRAWINGS / file), "color", box)
+    assert iou(t.hair, hair) > 0.96
+    assert iou(t.highlight, high) > 0.75
+    assert len(t.palette["hair"]) >= 1 and len(t.palette["line"]) == 1
+    lines = prepare_target(load_drawing(DRAWINGS / f"{name}.lines.png"), "lines", box)
+    assert iou(lines.hair, hair) > 0.97
+    assert not lines.highlight.any()
+    w, h = t.work_size
+    assert max(w, h) == 256 and t.maps["hair"].shape == (3, h, w)
+
+
+def test_metrics_on_known_shapes():
+    a = np.zeros((40, 40), bool)
+    a[10:20, 10:20] = True
+    b = np.roll(a, 3, axis=1)
+    assert iou(a, a) == 1.0 and iou(a, b) == pytest.approx(70 / 130)
+    assert chamfer(a, a) == 0.0
+    # Boundaries of two squares 3 px apart: the vertical sides are 3 px off, the others overlap
+    # or run parallel, so the mean is between 0 and 3.
+    assert 0.5 < silhouette_chamfer(a, b) < 3.0
+    assert chamfer(a, np.zeros_like(a)) == float("inf")
+
+
+# ----------------------------------------------------------------------------- the loss terms
+
+
+@pytest.fixture(scope="module")
+def bob_problem():
+    file, box = EXAMPLES["bob"]
+    target = prepare_target(load_drawing(DRAWINGS / file), "color", box)
+    cand = Candidate("bob", template("bob"), target, _standard_sizes([]), FitOptions())
+    return target, cand, _plan([cand], target)
+
+
+@pytest.mark.slow
+def test_each_loss_term_goes_down_on_its_own(bob_problem):
+    target, cand, config = bob_problem
+    rng = np.random.default_rng(3)
+    shaken = cand.p0
+    offset = jnp.asarray(0.05 * rng.standard_normal(shaken.offset.shape), shaken.offset.dtype)
+    for term in TERMS:
+        weights = {k: jnp.asarray(1.0 if k == term else 0.0, jnp.float32) for k in TERMS}
+        problem = cand.problem._replace(weights=weights)
+        start = type(shaken)(**{**vars(shaken), "offset": offset})
+        stage = AdamStage(problem, config, start)
+        values = []
+        for i in range(6):
+            loss, terms, _ = stage.step(schedule(60, 100), _order(cand, stage))
+            values.append(loss)
+        assert values[-1] < values[0], (term, values)
+
+
+def _order(cand, stage):
+    cand.stage = stage
+    return cand.order()
+
+
+# ----------------------------------------------------------------------------- recovery
+
+
+def _render_truth(style, size, tmp_path):
+    layout, hair, shading = build(style)
+    camera = head_camera(size, size, head_center=style.head_center, head_radius=style.head_radius)
+    layers = Renderer(layout, size, size)(hair, shading, camera, Sharpness.hard())
+    return layout, hair, camera, layers
+
+
+def _perturbed(style, seed=1):
+    rng = np.random.default_rng(seed)
+    strands = []
+    for s in style.strands:
+        p = np.asarray(s.points)
+        bend = rng.normal(0.0, 0.06, 3) * np.linspace(0.0, 1.0, len(p))[:, None]  # roots stay put
+        strands.append(dataclasses.replace(s, points=p + bend, width=s.width * 1.15))
+    sp = style.shading.specular
+    spec = dataclasses.replace(sp, weight=sp.weight * 0.8, threshold=sp.threshold + 0.05)
+    return style.replace(strands=strands, shading=dataclasses.replace(style.shading, specular=spec))
+
+
+def _screen_error(layout, hair_a, hair_b, camera) -> float:
+    uv_a, _ = camera.project(particles(layout, hair_a).position)
+    uv_b, _ = camera.project(particles(layout, hair_b).position)
+    return float(jnp.median(jnp.linalg.norm(uv_a - uv_b, axis=-1)))
+
+
+@pytest.mark.slow
+def test_recovers_a_rendered_style_in_color_mode(tmp_path):
+    truth = template("bob")
+    layout, hair, camera, layers = _render_truth(truth, 512, tmp_path)
+    a = np.asarray(layers.composite)[..., 3:]
+    drawing = np.asarray(layers.composite)[..., :3] * a + (1 - a) * np.array([0.85, 0.9, 0.95])
+    save_png(tmp_path / "truth.png", drawing)
+    start = _perturbed(truth)
+    _, hair_start, _ = build(start)
+    result = fit(tmp_path / "truth.png", tmp_path / "out", FitOptions(init=start), progress=False)
+    got = result.layers
+    want_hair = np.asarray(layers.coverage) > 0.5
+    assert iou(np.asarray(got.coverage) > 0.5, want_hair) >= 0.97
+    _, fitted, _ = build(result.style, settle=False)
+    before = _screen_error(layout, hair_start, hair, camera)
+    after = _screen_error(layout, fitted, hair, camera)
+    assert after < 0.5 * before and after < 3.0, (before, after)
+    hi_true, hi_got = np.asarray(layers.highlight) > 0.5, np.asarray(got.highlight) > 0.5
+    # The highlight lands where the truth's is: centres within 10 px (the head is 205 px wide).
+    assert hi_got.any() and np.linalg.norm(_centroid(hi_got) - _centroid(hi_true)) < 10.0
+    assert iou(hi_got, hi_true) > 0.25
+
+
+@pytest.mark.slow
+def test_recovers_the_shape_from_line_art(tmp_path):
+    truth = template("bob")
+    layout, hair, camera, layers = _render_truth(truth, 512, tmp_path)
+    save_png(tmp_path / "lines.png", 1.0 - np.asarray(layers.outline))
+    start = _perturbed(truth, seed=2)
+    result = fit(tmp_path / "lines.png", tmp_path / "out", FitOptions(init=start, steps=100, mode="lines"),
+                 progress=False)
+    assert iou(np.asarray(result.layers.coverage) > 0.5, np.asarray(layers.coverage) > 0.5) >= 0.95
+    assert result.report["outline_chamfer_px"] < 3.0
+
+
+# ----------------------------------------------------------------------------- the example drawings
+
+
+@pytest.fixture(scope="module")
+def fitted_examples(tmp_path_factory):
+    """The three example drawings fitted end to end by the command line with default settings
+    and only the head box given (bob through ``diffhair demo``, whose drawing it is)."""
+    out = {}
+    for name, (file, box) in EXAMPLES.items():
+        d = tmp_path_factory.mktemp(name)
+        if name == "bob":
+            cmd = ["demo", "--out", str(d)]
+        else:
+            cmd = ["fit", str(DRAWINGS / file), "--out", str(d), "--head-box", ",".join(map(str, box))]
+        r = subprocess.run([sys.executable, "-m", "diffhair.cli", *cmd], capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+        out[name] = d
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(EXAMPLES))
+def test_example_drawings_fit_their_ground_truth(fitted_examples, name):
+    out = fitted_examples[name]
+    hair, high = _mask(DRAWINGS / f"{name}.hair.png"), _mask(DRAWINGS / f"{name}.highlight.png")
+    got = np.asarray(Image.open(out / "hair.png"))[..., 3] > 127
+    assert got.shape == hair.shape
+    assert iou(got, hair) >= 0.92
+    assert silhouette_chamfer(got, hair) <= 2.5
+    hl = np.asarray(Image.open(out / "highlight.png")) > 127
+    assert hl.any(), "no highlight"
+    # In the right place: its centre within a tenth of the head box of the drawn one's.
+    box = EXAMPLES[name][1]
+    assert np.linalg.norm(_centroid(hl) - _centroid(high)) < 0.1 * (box[2] - box[0]) + 6
+    rep = json.loads((out / "report.json").read_text())
+    for k in ("hair_iou", "silhouette_chamfer_px", "outline_chamfer_px", "highlight_iou", "seconds", "steps",
+              "template", "loss_history"):
+        assert k in rep
+    w, h = Image.open(DRAWINGS / EXAMPLES[name][0]).size
+    assert Image.open(out / "render.png").size == (w, h) and Image.open(out / "render.png").mode == "RGBA"
+    assert Image.open(out / "outline.png").mode == "L" and Image.open(out / "highlight.png").mode == "L"
+    assert Image.open(out / "compare.png").size[0] > 3 * w
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(EXAMPLES))
+def test_fits_stay_plausible_from_other_angles(fitted_examples, name):
+    out = fitted_examples[name]
+    style = load_style(out / "style.json")
+    base = template(json.loads((out / "report.json").read_text())["template"])
+    layout, hair, shading = build(style, settle=False)
+    geo = losses.plausibility(np.asarray(hair.points), layout.counts, style.head_center, style.head_radius)
+    _, hair0, _ = build(base)
+    ref = losses.plausibility(np.asarray(hair0.points), layout.counts, base.head_center, base.head_radius)
+    assert geo["inside_head"] == 0
+    assert ref["length"].min() * 0.85 <= geo["length"].min() and geo["length"].max() <= ref["length"].max() * 1.15
+    assert geo["turning"].max() <= ref["turning"].max() + 1.0
+    for yaw in (-30.0, 30.0):
+        camera = head_camera(128, 128, head_center=style.head_center, head_radius=style.head_radius, yaw_deg=yaw)
+        layers = Renderer(layout, 128, 128)(hair, shading, camera, Sharpness.hard())
+        cov = np.asarray(layers.coverage)
+        assert np.isfinite(np.asarray(layers.composite)).all() and (cov > 0.5).mean() > 0.05
+
+
+# ----------------------------------------------------------------------------- interruption
+
+
+@pytest.mark.slow
+def test_an_interrupted_fit_resumes_to_the_same_result(tmp_path):
+    file, box = EXAMPLES["bob"]
+    opts = FitOptions(head_box=box, template="bob", steps=30)
+    whole = fit(DRAWINGS / file, tmp_path / "whole", opts, progress=False)
+
+    def stop(step, history):
+        if step == 12:
+            raise KeyboardInterrupt
+
+    from diffhair.fit import FitInterrupted
+
+    with pytest.raises(FitInterrupted):
+        fit(DRAWINGS / file, tmp_path / "cut", opts, progress=False, on_step=stop)
+    assert (tmp_path / "cut" / "checkpoint.npz").exists() and (tmp_path / "cut" / "style.json").exists()
+    resumed = fit(DRAWINGS / file, tmp_path / "cut", opts, progress=False, resume=True)
+    assert resumed.report["steps"] == whole.report["steps"] == 30
+    assert abs(resumed.report["hair_iou"] - whole.report["hair_iou"]) < 0.01
