@@ -35,10 +35,11 @@ def tone_loss(diffuse, coverage, tone, tone_mask):
 
 
 def highlight_loss(highlight, target_level):
-    """Highlight where the drawing's highlight is: a Dice overlap plus a squared difference."""
+    """Highlight where the drawing's highlight is: one minus their Dice overlap. (A squared
+    difference was tried with it: where the two do not overlap yet, it is lowered most by
+    switching the highlight off, and fits lost their highlights.)"""
     inter = jnp.sum(highlight * target_level)
-    dice = 1.0 - 2.0 * inter / (jnp.sum(highlight) + jnp.sum(target_level) + 1.0)
-    return dice + 10.0 * jnp.mean((highlight - target_level) ** 2)
+    return 1.0 - 2.0 * inter / (jnp.sum(highlight) + jnp.sum(target_level) + 1.0)
 
 
 # ----------------------------------------------------------------------------- regularisers

@@ -105,14 +105,21 @@ class Schedule(NamedTuple):
     lr: float  # step size factor
 
 
+#: Sharpness the render reaches at the end of the Adam stage (0 soft .. 1 hard). Sharper
+#: endings were tried: they shorten the reach of the silhouette's gradients and fitted the
+#: example drawings worse.
+FINAL_SHARPNESS = 0.6
+
+
 def schedule(step: int, total: int, levels: int = 3) -> Schedule:
     """Coarse first: the first 35 % at the top pyramid level with the softest render, the next
-    35 % one level down, the rest at full resolution, sharpening to 0.6; the step size decays
-    by a cosine to a tenth."""
+    35 % one level down, the rest at full resolution, sharpening to :data:`FINAL_SHARPNESS`; the
+    step size decays by a cosine to a tenth."""
     f = step / max(total, 1)
     level = levels - 1 if f < 0.35 else (levels - 2 if f < 0.7 else 0)
     level = max(level, 0)
-    return Schedule(level, 0.6 * min(1.0, f / 0.85), 0.1 + 0.9 * 0.5 * (1.0 + math.cos(math.pi * min(f, 1.0))))
+    sharp = FINAL_SHARPNESS * min(1.0, f / 0.85)
+    return Schedule(level, sharp, 0.1 + 0.9 * 0.5 * (1.0 + math.cos(math.pi * min(f, 1.0))))
 
 
 class AdamStage:

@@ -42,7 +42,7 @@ from .target import Target, load_drawing, prepare_target
 
 CHECKPOINT = "checkpoint.npz"
 #: Adam steps each template gets in ``--template auto`` before the best is kept.
-TRIAL_STEPS = 10
+TRIAL_STEPS = 8
 
 
 class FitInterrupted(Exception):
@@ -135,11 +135,14 @@ def _bucket(x: int, m: int = 16) -> int:
 def _bucketed(c: RenderConfig, n_tiles: int, strip_tiles: int) -> RenderConfig:
     from dataclasses import replace
 
-    return replace(c, max_rows=_bucket(c.max_rows), max_tiles=min(_bucket(c.max_tiles), n_tiles),
+    # One more tile of span than planned: a splat that grows past it is clipped, which forces a
+    # recompile mid-fit (seen on the bob drawing at step 97 of 150).
+    return replace(c, span=c.span + 1, max_rows=_bucket(c.max_rows), max_tiles=min(_bucket(c.max_tiles), n_tiles),
                    max_chunks=_bucket(c.max_chunks, 2), max_groups=_bucket(c.max_groups),
-                   strip_max_rows=_bucket(c.strip_max_rows, 8), strip_max_tiles=min(_bucket(c.strip_max_tiles, 8),
-                                                                                     strip_tiles),
-                   strip_max_chunks=_bucket(c.strip_max_chunks, 2))
+                   # Strips are cheap and change most as the highlight moves: twice the room.
+                   strip_max_rows=_bucket(2 * c.strip_max_rows, 8),
+                   strip_max_tiles=min(_bucket(2 * c.strip_max_tiles, 8), strip_tiles),
+                   strip_max_chunks=_bucket(2 * c.strip_max_chunks, 2))
 
 
 class Candidate:
@@ -281,6 +284,7 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
     clock.lap("adam")
 
     hair, shading = cand.stage.hair()
+    hair = _outside_head(cand, hair)
     refine = {}
     if options.refine and target.mode == "color":
         shading, refine = refine_shading(cand.layout, hair, shading, cand.camera, cand.problem.maps)
@@ -309,6 +313,15 @@ def _step(c: Candidate, sched, history: list, config: RenderConfig, log=print) -
             "planned larger ones (one recompile)")
     history.append({"total": loss, **terms, "level": sched.level})
     return config
+
+
+def _outside_head(c: Candidate, hair):
+    """The fitted strands with any spline sample left inside the head moved out (the same
+    settle that initialises styles; strands already outside are unchanged)."""
+    from diffhair.physics import settle
+
+    pts = settle(np.asarray(hair.points), c.layout.counts, c.layout.head_center, float(c.layout.head_radius))
+    return type(hair)(jnp.asarray(pts, hair.points.dtype), hair.widths)
 
 
 def _image_loss(h: dict) -> float:
