@@ -92,7 +92,8 @@ def straying(hair: HairParams, hair0: HairParams):
 
 
 def plausibility(points: np.ndarray, counts: np.ndarray, head_center, head_radius) -> dict:
-    """Host-side checks of a model's 3D shape (SPEC 3): spline samples inside the head, and each
+    """Host-side checks of a model's 3D shape (SPEC 3): spline samples inside the head (past
+    the root's own), and each
     strand's length and total turning (radians)."""
     curve, cum = dense_curve(np.asarray(points, np.float64), np.asarray(counts), xp=np)
     dist = np.linalg.norm(curve - np.asarray(head_center), axis=-1)
@@ -102,5 +103,7 @@ def plausibility(points: np.ndarray, counts: np.ndarray, head_center, head_radiu
     unit = steps / np.where(ok, norm, 1.0)[..., None]
     cosang = np.clip(np.sum(unit[:, 1:] * unit[:, :-1], axis=-1), -1.0, 1.0)
     turn = np.where(ok[:, 1:] & ok[:, :-1], np.arccos(cosang), 0.0).sum(axis=1)
-    return {"inside_head": int(np.sum(dist < float(head_radius) * (1.0 - 1e-3))), "length": cum[:, -1],
+    # As in the settle: the root sits on the scalp, so its first samples may touch the sphere.
+    inside = dist[:, 2:] < float(head_radius) * (1.0 - 1e-3)
+    return {"inside_head": int(np.sum(inside)), "length": cum[:, -1],
             "turning": turn}

@@ -30,7 +30,7 @@ from diffhair.render.pipeline import RenderConfig, Sharpness, render_layers
 from diffhair.render.shade import smoothstep01, soft_membership, specular_term
 
 from . import losses
-from .params import FitParams, assemble
+from .params import FitParams, assemble, increasing
 
 #: Image terms and regularisers, in the order of the loss history.
 TERMS = ("coverage", "outline", "tone", "highlight", "smooth", "length", "head", "depth", "stray")
@@ -175,7 +175,7 @@ def shading_residuals(v: ShadeVars, args) -> jnp.ndarray:
     shininess) near the initial values."""
     layout, parts, shading0, tone_target, tone_seen, high_target, spec_seen, prior = args
     light = v.light / jnp.sqrt(jnp.sum(v.light**2))
-    thr = jnp.sort(v.hair_thresholds)
+    thr = increasing(v.hair_thresholds)
     ndotl = parts.normal @ light
     lit = smoothstep01((ndotl[:, None] - thr[None, :]) / 0.1 + 0.5)  # (n, k)
     r_tone = (lit - tone_target) * tone_seen[:, None]
@@ -247,7 +247,7 @@ def refine_shading(layout: HairLayout, hair: HairParams, shading: ShadingParams,
         v, after = v0, before
     light = v.light / jnp.linalg.norm(v.light)
     out = eqx.tree_at(lambda s: (s.light_direction, s.hair_thresholds, s.weight, s.shininess, s.spec_threshold),
-                      shading, (light, jnp.sort(v.hair_thresholds), jnp.clip(v.weight, 0.0, 1.0),
+                      shading, (light, increasing(v.hair_thresholds), jnp.clip(v.weight, 0.0, 1.0),
                                 jnp.exp(v.log_shininess), v.spec_threshold))
     return out, {"residual_before": before, "residual_after": after, "steps": int(n_steps)}
 

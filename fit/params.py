@@ -5,6 +5,7 @@ shading parameters the drawing determines. :func:`assemble` turns them into the 
 from __future__ import annotations
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
@@ -35,6 +36,17 @@ SHAPE = ("offset", "log_width")
 SHADE = ("light", "hair_thresholds", "hair_colors", "weight", "log_shininess", "spec_threshold")
 
 
+#: Smallest gap between consecutive tone thresholds (a style file needs them strictly increasing).
+THRESHOLD_GAP = 1e-3
+
+
+def increasing(thresholds):
+    """Sorted thresholds, each at least :data:`THRESHOLD_GAP` above the one before."""
+    t = jnp.sort(thresholds)
+    k = jnp.arange(t.shape[0], dtype=t.dtype) * THRESHOLD_GAP
+    return jax.lax.cummax(t - k) + k
+
+
 def assemble(p: FitParams, layout: HairLayout, hair0: HairParams, shading0: ShadingParams
              ) -> tuple[HairParams, ShadingParams]:
     """Renderer parameters for the fitted values: roots projected onto the head sphere (the
@@ -49,7 +61,7 @@ def assemble(p: FitParams, layout: HairLayout, hair0: HairParams, shading0: Shad
     shading = eqx.tree_at(
         lambda s: (s.light_direction, s.hair_thresholds, s.hair_colors, s.weight, s.shininess, s.spec_threshold),
         shading0,
-        (safe_normalize(p.light, shading0.light_direction), jnp.sort(p.hair_thresholds),
+        (safe_normalize(p.light, shading0.light_direction), increasing(p.hair_thresholds),
          jnp.clip(p.hair_colors, 0.0, 1.0), jnp.clip(p.weight, 0.0, 1.0), jnp.exp(p.log_shininess),
          p.spec_threshold))
     return hair, shading
