@@ -199,7 +199,7 @@ SWEPT_SHORT = pytest.mark.xfail(strict=False, reason="side-swept bangs not reach
 @pytest.mark.parametrize("name", [n if n != "swept" else pytest.param(n, marks=SWEPT_SHORT) for n in EXAMPLES])
 def test_example_drawings_fit_their_ground_truth(fitted_examples, name):
     out = fitted_examples[name]
-    hair, high = _mask(DRAWINGS / f"{name}.hair.png"), _mask(DRAWINGS / f"{name}.highlight.png")
+    hair = _mask(DRAWINGS / f"{name}.hair.png")
     with Image.open(out / "hair.png") as im:
         got = np.asarray(im)[..., 3] > 127
     assert got.shape == hair.shape

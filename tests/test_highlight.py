@@ -1,14 +1,10 @@
 """The specular pipeline on a crafted three-strand scene: groups, merge, links, strips."""
 
-import dataclasses
-
-import jax.numpy as jnp
 import numpy as np
-import pytest
 from skimage.measure import label
 
 from diffhair import Style, build, head_camera, particles
-from diffhair.render import RenderConfig, Renderer, Sharpness
+from diffhair.render import Renderer, Sharpness
 from diffhair.render.highlight import link_groups, specular_groups
 from diffhair.style import Shading, Specular, Strand
 
