@@ -9,6 +9,7 @@ from pathlib import Path
 from .errors import DiffhairError
 
 LAYERS = ("composite", "hair", "outline", "highlight", "diffuse", "depth")
+MOTIONS = ("sway", "nod", "turn", "wind")  # diffhair.physics.MOTIONS (not imported: keeps --help fast)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -39,11 +40,27 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("style", metavar="STYLE.json")
     r.add_argument("--out", required=True, metavar="FILE.png")
     r.add_argument("--size", type=_size, default=(512, 512), metavar="W[,H]")
-    r.add_argument("--backend", choices=("jax", "gl"), default="jax")
+    r.add_argument("--backend", choices=("gl", "jax"), default="gl",
+                   help="gl: the real-time OpenGL pipeline (default); jax: the differentiable renderer at hard settings")
     r.add_argument("--layer", choices=LAYERS, default="composite")
     r.add_argument("--head-box", metavar="X0,Y0,X1,Y1", help="pixel box of the head sphere's outline")
     r.add_argument("--yaw", type=float, default=0.0, help="camera yaw in degrees (default 0: front)")
     r.add_argument("--pitch", type=float, default=0.0, help="camera pitch in degrees")
+
+    a = sub.add_parser("animate", help="animate a style with spring-mass physics, write GIF or MP4")
+    a.add_argument("style", metavar="STYLE.json")
+    a.add_argument("--out", required=True, metavar="FILE.gif|.mp4")
+    a.add_argument("--frames", type=int, default=48, help="frames of one loop (default 48, at 24 frames/s)")
+    a.add_argument("--motion", choices=MOTIONS, default="sway", help="head motion or wind (default sway)")
+    a.add_argument("--size", type=_size, default=(384, 384), metavar="W[,H]")
+
+    v = sub.add_parser("view", help="interactive window (orbit, light, toggles for each pass)")
+    v.add_argument("style", metavar="STYLE.json")
+    v.add_argument("--size", type=_size, default=(768, 768), metavar="W[,H]")
+
+    e = sub.add_parser("export", help="export hair ribbons and the head as glTF 2.0 (.glb)")
+    e.add_argument("style", metavar="STYLE.json")
+    e.add_argument("--out", required=True, metavar="FILE.glb")
 
     f = sub.add_parser("fit", help="fit a hairstyle to a drawing")
     f.add_argument("drawing", metavar="DRAWING", help="PNG, JPEG or WebP: a cel drawing or line art")
@@ -61,7 +78,7 @@ def _parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("bench", help="measure the renderer on this machine")
     b.add_argument("--json", action="store_true", help="print one JSON object")
-    b.add_argument("--only", choices=("jax", "demo"), help="run only this part")
+    b.add_argument("--only", choices=("jax", "gl", "demo"), help="run only this part")
     b.add_argument("--repeats", type=int, default=7, help="timed runs per figure (median)")
     return p
 
@@ -95,10 +112,10 @@ def main(argv: list[str] | None = None) -> int:
     # SIGTERM stops like Ctrl-C, so a fit can write its checkpoint.
     previous = signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
-        if args.command in ("fit", "demo", "render"):
+        if args.command in ("fit", "demo", "render", "animate", "view"):
             _use_compile_cache()
-        return {"templates": _templates, "render": _render, "bench": _bench, "fit": _fit,
-                "demo": _demo}[args.command](args)
+        return {"templates": _templates, "render": _render, "bench": _bench, "fit": _fit, "demo": _demo,
+                "animate": _animate, "view": _view, "export": _export}[args.command](args)
     except DiffhairError as e:
         print(f"diffhair: error: {e}", file=sys.stderr)
         return 2
@@ -169,8 +186,6 @@ def _templates(args) -> int:
 
 
 def _render(args) -> int:
-    if args.backend == "gl":
-        raise DiffhairError("--backend gl: the OpenGL renderer is not in this version yet; use --backend jax")
     import numpy as np
 
     from .camera import head_camera, parse_head_box
@@ -190,7 +205,14 @@ def _render(args) -> int:
     layout, hair, shading = build(style)
     camera = head_camera(w, h, head_center=style.head_center, head_radius=style.head_radius, head_box=box,
                          yaw_deg=args.yaw, pitch_deg=args.pitch)
-    layers = Renderer(layout, w, h)(hair, shading, camera, Sharpness.hard())
+    if args.backend == "gl":
+        from .gl import GLRenderer
+
+        gl = GLRenderer(layout, w, h)
+        layers = gl.render(hair, shading, camera)
+        gl.release()
+    else:
+        layers = Renderer(layout, w, h)(hair, shading, camera, Sharpness.hard())
     image = np.asarray(getattr(layers, args.layer))
     if args.layer == "depth":
         d = image
@@ -198,8 +220,35 @@ def _render(args) -> int:
         lo, hi = (d[has].min(), d[has].max()) if has.any() else (0.0, 1.0)
         image = np.where(has, 1.0 - (d - lo) / max(hi - lo, 1e-6), 0.0)
     save_png(out, image)
-    print(f"wrote {out} ({args.layer}, {w}x{h})")
+    print(f"wrote {out} ({args.layer}, {w}x{h}, {args.backend})")
     return 0
+
+
+def _animate(args) -> int:
+    from .animate import render_animation
+    from .style import load_style
+
+    info = render_animation(load_style(args.style), args.out, frames=args.frames, motion_name=args.motion,
+                            size=args.size)
+    print(f"wrote {args.out} ({info['frames']} frames, {args.motion}; springs within "
+          f"{100 * info['max_stretch']:.2g} % of rest length)")
+    return 0
+
+
+def _export(args) -> int:
+    from .export import export_glb
+    from .style import load_style
+
+    info = export_glb(load_style(args.style), args.out)
+    print(f"wrote {args.out} ({info['vertices']} vertices, {info['triangles']} triangles)")
+    return 0
+
+
+def _view(args) -> int:
+    from .style import load_style
+    from .viewer import view
+
+    return view(load_style(args.style), args.size)
 
 
 def _bench(args) -> int:
@@ -208,6 +257,10 @@ def _bench(args) -> int:
     from .bench import format_table, peak_rss_mb, run_bench
 
     result = run_bench(only=args.only, repeats=max(1, args.repeats))
+    if args.only in (None, "gl"):
+        from .gl.bench import run_gl_bench
+
+        result.update(run_gl_bench())
     if args.only in (None, "demo"):
         result.update(demo_bench())
         result["peak_rss_mb"] = peak_rss_mb()

@@ -143,6 +143,12 @@ def particles(layout: HairLayout, hair: HairParams) -> Particles:
     """Billboard particles of every strand (differentiable in control points and widths)."""
     curve, cum = dense_curve(hair.points, layout.counts)
     pos = resample_by_arc_length(curve, cum, layout.strand, layout.t)
+    return particle_frames(layout, pos, hair.widths)
+
+
+def particle_frames(layout: HairLayout, pos: Float[Array, "n 3"], widths: Float[Array, "s"]) -> Particles:
+    """Tangents, normals and billboard widths of particles at ``pos`` (from the spline, or from
+    the spring-mass chain when animating)."""
     n = layout.n_particles
     idx = jnp.arange(n)
     first, size, strand = jnp.asarray(layout.first), jnp.asarray(layout.size), jnp.asarray(layout.strand)
@@ -159,7 +165,7 @@ def particles(layout: HairLayout, hair: HairParams) -> Particles:
     outward = safe_normalize(pos - center, front)
     normal = strand_normals(tangent, outward)
     t = jnp.asarray(layout.t, pos.dtype)
-    width = hair.widths[strand] * width_profile(t, layout.shift_x)
+    width = widths[strand] * width_profile(t, layout.shift_x)
     return Particles(pos, tangent, normal, width, t)
 
 

@@ -7,8 +7,6 @@ in the order it returns. Gradients never flow through it.
 
 from __future__ import annotations
 
-import heapq
-
 import numpy as np
 
 from .model import HairLayout
@@ -76,37 +74,26 @@ def monotone_pieces(distance: np.ndarray, tolerance: float) -> list[np.ndarray]:
     return pieces
 
 
-def draw_order(layout: HairLayout, positions: np.ndarray, eye: np.ndarray,
-               twist_tolerance: float | None = None) -> np.ndarray:
-    """Particle indices in drawing order (back to front) for an eye position."""
+def draw_order(layout: HairLayout, positions: np.ndarray, eye: np.ndarray) -> np.ndarray:
+    """Particle indices in drawing order (back to front) for an eye position: strands in the
+    relative order, and each strand's particles far to near.
+
+    For an untwisted strand far to near is simply tip first (the paper's root list) or root
+    first (its tip list). A twisted strand is split where its eye distance turns
+    (:func:`monotone_pieces`, the paper's suggestion) and its pieces interleaved far to near, so
+    that no particle is drawn before a farther one of its strand; drawing the pieces one after
+    another instead would still paint the far end of a later piece over the near end of an
+    earlier one where they meet. Both cases are one sort by eye distance within each strand,
+    which is how this is computed: vectorised, for every view, in a fraction of a millisecond.
+    """
     pos = np.asarray(positions, dtype=np.float64)
     dist = np.linalg.norm(pos - np.asarray(eye, dtype=np.float64), axis=1)
-    roots = dist[layout.first]
-    strands = relative_order(strands_far_to_near(roots), layout.left, layout.right, layout.levels)
-    tol = 0.05 * layout.head_radius if twist_tolerance is None else twist_tolerance
-    out = []
-    for s in strands:
-        a, n = int(layout.first[s]), int(layout.size[s])
-        if n == 0:  # a padding strand
-            continue
-        ds = dist[a:a + n]
-        steps = np.diff(ds)
-        if np.all(steps >= -1e-9) or np.all(steps <= 1e-9):  # monotone: the common, fast case
-            out.append(np.arange(a + n - 1, a - 1, -1) if ds[0] <= ds[-1] else np.arange(a, a + n))
-        else:
-            out.append(a + merge_far_to_near(monotone_pieces(ds, tol), ds))
-    return np.concatenate(out)
-
-
-def merge_far_to_near(pieces: list[np.ndarray], distance: np.ndarray) -> np.ndarray:
-    """Interleave a twisted strand's pieces by eye distance, each piece keeping its own order.
-
-    Drawing the pieces one after another (the paper's suggestion taken literally) still paints
-    the far end of a later piece over the near end of an earlier one where they meet at the
-    turn; merging the far-to-near runs draws every particle after all farther ones.
-    """
-    runs = [[(-distance[i], k, i) for i in p] for k, p in enumerate(pieces)]
-    return np.array([i for _, _, i in heapq.merge(*runs)], dtype=np.int64)
+    first = np.asarray(layout.first)
+    strands = relative_order(strands_far_to_near(dist[first]), layout.left, layout.right, layout.levels)
+    rank = np.empty(layout.n_strands, np.int64)
+    rank[strands] = np.arange(len(strands))
+    # Padding strands have no particles, so they never appear; lexsort's last key is primary.
+    return np.lexsort((-dist, rank[np.asarray(layout.strand)]))
 
 
 def split_count(layout: HairLayout, positions: np.ndarray, eye: np.ndarray, tolerance: float | None = None) -> int:

@@ -1,0 +1,255 @@
+"""The real-time renderer: the paper's GPU pipeline on OpenGL 3.3 core through moderngl.
+
+    body pass      the head sphere ray-cast per pixel: coverage, depth, N.L      body.frag
+    reference      instanced billboards in the paper's order, body depth test    reference.vert/.frag
+                   -> faded strand ids (4 channels) and (N.L, depth, coverage)
+    outline        Sobel over the reference buffer, root fade kept in the ids   outline.frag
+    diffuse        the hair ramp per pixel (deferred: clean tone regions)       diffuse.frag
+    strips         linked highlight strips with the zigzag texture array        strips.vert/.frag
+    composite      body, hair tones, highlight, outlines                        composite.frag
+
+Every program, buffer, texture and framebuffer is made once per renderer and reused; each frame
+uploads the particles in drawing order and the strip segments. The host side of a frame (drawing
+order, specular groups and links, strip geometry) is the same code the JAX renderer uses
+(:func:`diffhair.order.draw_order`, :mod:`diffhair.render.highlight`), so the two agree by
+construction where they can and are compared in the tests where they cannot.
+"""
+
+from __future__ import annotations
+
+import warnings
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..camera import Camera
+from ..model import HairLayout, HairParams, Particles, ShadingParams, particles, root_fade
+from ..order import draw_order
+from ..render.highlight import link_groups, specular_groups, strip_segments
+from ..render.pipeline import _ID_STEP, Layers, Sharpness
+from .context import headless_context, shader_source
+from .textures import RAMP_TEXELS, ZIGZAG_LAYERS, ZIGZAG_SIZE, ramp_texture_data, zigzag_texture_data
+
+#: The JAX renderer's hard settings, which the GL pipeline reproduces.
+HARD = Sharpness.hard()
+_STRIP_KEYS = ("ax", "ay", "bx", "by", "nx", "ny", "hw", "zig", "j", "links", "o", "z")
+
+
+@partial(jax.jit, static_argnums=3)
+def _frame_inputs(layout: HairLayout, parts: Particles, shading: ShadingParams, max_groups: int,
+                  camera: Camera):
+    """Per-particle N.L and the highlight strips' segments (pixels) for one view and light."""
+    groups = specular_groups(layout, parts, shading, HARD.specular, max_groups)
+    links = link_groups(layout, groups, shading.link_distance)
+    items, _, _ = strip_segments(groups, links, camera, shading, HARD.aa_px)
+    segments = jnp.stack([items[k] for k in _STRIP_KEYS], axis=1)
+    return parts.normal @ shading.light_direction, segments, groups.dropped
+
+
+_particles = jax.jit(particles)
+
+
+class GLRenderer:
+    """Renders one model's layout at one image size; ``ctx`` defaults to a headless EGL context
+    (a window passes its own)."""
+
+    def __init__(self, layout: HairLayout, width: int, height: int, ctx=None):
+        import moderngl
+
+        self.layout, self.width, self.height = layout, int(width), int(height)
+        self.ctx = ctx if ctx is not None else headless_context()
+        self.max_groups = max(64, 4 * layout.n_strands)
+        self.enabled = {"body": True, "diffuse": True, "highlight": True, "outline": True}
+        ctx = self.ctx
+        size = (self.width, self.height)
+
+        def program(vert: str, frag: str):
+            return ctx.program(vertex_shader=shader_source(vert), fragment_shader=shader_source(frag))
+
+        def target(components: int):
+            tex = ctx.texture(size, components, dtype="f4")
+            tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            tex.repeat_x = tex.repeat_y = False
+            return tex
+
+        self.programs = {name: program("fullscreen.vert", f"{name}.frag")
+                         for name in ("body", "outline", "diffuse", "composite")}
+        self.programs["reference"] = program("reference.vert", "reference.frag")
+        self.programs["strips"] = program("strips.vert", "strips.frag")
+
+        t = self.textures = {"body": target(4), "ids": target(4), "shade": target(4), "ink": target(1),
+                             "diffuse": target(4), "highlight": target(1), "composite": target(4)}
+        self.fbos = {
+            "body": ctx.framebuffer([t["body"], t["ids"], t["shade"]]),
+            "reference": ctx.framebuffer([t["ids"], t["shade"]]),
+            "outline": ctx.framebuffer([t["ink"]]), "diffuse": ctx.framebuffer([t["diffuse"]]),
+            "strips": ctx.framebuffer([t["highlight"]]), "composite": ctx.framebuffer([t["composite"]]),
+        }
+        self.ramp = ctx.texture((RAMP_TEXELS, 2), 4, dtype="f4")
+        self.ramp.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        self.ramp.repeat_x = self.ramp.repeat_y = False
+        w, h = ZIGZAG_SIZE
+        self.zigzag = ctx.texture_array((w, h, ZIGZAG_LAYERS), 1, dtype="f1")
+        self.zigzag.filter = (moderngl.LINEAR, moderngl.LINEAR)
+        self.zigzag.repeat_x = self.zigzag.repeat_y = False
+        self._zig = None
+
+        corners = np.array([[-1, -1], [1, -1], [-1, 1], [1, 1]], np.float32)
+        unit = np.array([[0, 0], [1, 0], [0, 1], [1, 1]], np.float32)
+        self.particle_buffer = ctx.buffer(reserve=layout.n_particles * 10 * 4, dynamic=True)
+        self.strip_buffer = ctx.buffer(reserve=self.max_groups * 12 * 4, dynamic=True)
+        self.vaos = {name: ctx.vertex_array(self.programs[name], []) for name in ("body", "outline", "diffuse", "composite")}
+        self.vaos["reference"] = ctx.vertex_array(self.programs["reference"], [
+            (ctx.buffer(corners.tobytes()), "2f", "corner"),
+            (self.particle_buffer, "3f 1f 4f 1f 1x4/i", "position", "width", "faded_id", "ndotl"),
+        ])
+        self.vaos["strips"] = ctx.vertex_array(self.programs["strips"], [
+            (ctx.buffer(unit.tobytes()), "2f", "corner"),
+            (self.strip_buffer, "2f 2f 2f 1f 1f 1f 1f 1f 1f/i", "a", "b", "n", "hw", "zig", "rank", "links",
+             "strength", "depth"),
+        ])
+        # Static per particle: the strand identity faded towards the root (paper 3.3).
+        ids = np.asarray(layout.ids, np.float64)[np.asarray(layout.strand)] / _ID_STEP
+        self._faded = (ids * np.asarray(root_fade(np.asarray(layout.t)))[:, None]).astype(np.float32)
+        self._parts_key = None
+        self.last_stats: dict = {}
+
+    # ------------------------------------------------------------------ frame
+
+    def particles(self, hair: HairParams | Particles) -> Particles:
+        """Particles of ``hair`` (control points through the spline, cached per object), or
+        particles given directly (the physics' chain when animating)."""
+        if isinstance(hair, Particles):
+            return hair
+        if self._parts_key is not hair:
+            self._parts_key, self._parts = hair, _particles(self.layout, hair)
+        return self._parts
+
+    def render(self, hair: HairParams | Particles, shading: ShadingParams, camera: Camera,
+               *, head_center=None, read: bool = True) -> Layers | None:
+        """Draw one frame. With ``read`` the layers come back as numpy arrays (image rows top
+        first); without, the frame stays on the GPU (benchmarks finish it with ``ctx.finish``)."""
+        if (camera.width, camera.height) != (self.width, self.height):
+            raise ValueError(f"camera is {camera.width}x{camera.height}, renderer {self.width}x{self.height}")
+        parts = self.particles(hair)
+        layout = self.layout
+        center = np.asarray(layout.head_center if head_center is None else head_center, np.float32)
+        eye = np.asarray(camera.eye)
+        pos = np.asarray(parts.position)
+        order = draw_order(layout, pos, eye)
+        ndotl, segments, dropped = _frame_inputs(layout, parts, shading, self.max_groups, camera)
+        segments = np.asarray(segments, np.float32)
+        segments = segments[segments[:, 10] > 0]  # drawn segments have a strength
+        if int(dropped):
+            warnings.warn(f"diffhair GL renderer: {int(dropped)} highlight groups past capacity "
+                          f"{self.max_groups}", RuntimeWarning, stacklevel=2)
+        inst = np.empty((len(order), 10), np.float32)
+        inst[:, :3] = pos[order]
+        inst[:, 3] = np.asarray(parts.width)[order]
+        inst[:, 4:8] = self._faded[order]
+        inst[:, 8] = np.asarray(ndotl)[order]
+        inst[:, 9] = 0.0
+        self.particle_buffer.write(inst.tobytes())
+        if len(segments):
+            self.strip_buffer.write(segments.tobytes())
+        self._set_shading(shading)
+        self._draw(camera, shading, center, len(order), len(segments))
+        self.last_stats = {"particles": len(order), "strip_segments": len(segments), "dropped_groups": int(dropped)}
+        return self.read() if read else None
+
+    def _set_shading(self, shading: ShadingParams) -> None:
+        self.ramp.write(ramp_texture_data(shading).tobytes())
+        zig = float(shading.zigzag)
+        if zig != self._zig:
+            self.zigzag.write(zigzag_texture_data(zig).tobytes())
+            self._zig = zig
+
+    def _draw(self, camera: Camera, shading: ShadingParams, center, n_particles: int, n_segments: int) -> None:
+        import moderngl
+
+        ctx, p, t = self.ctx, self.programs, self.textures
+        rot = np.asarray(camera.rotation, np.float64)
+        cam = {"cam_x": tuple(rot[0]), "cam_y": tuple(rot[1]), "cam_z": tuple(rot[2]),
+               "eye": tuple(np.asarray(camera.eye, np.float64)), "focal": tuple(np.asarray(camera.focal, np.float64)),
+               "principal": tuple(np.asarray(camera.principal, np.float64)), "viewport": (self.width, self.height)}
+        light = tuple(np.asarray(shading.light_direction, np.float64))
+        ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE | moderngl.BLEND)
+
+        self._bind(p["body"], cam, head_center=tuple(center), head_radius=float(self.layout.head_radius),
+                   light_direction=light, aa_px=float(HARD.aa_px))
+        # The body pass also starts the reference buffer (no strand, the body visible), so no
+        # pass clears a full-size target.
+        self.fbos["body"].use()
+        if self.enabled["body"]:
+            self.vaos["body"].render(moderngl.TRIANGLES, vertices=3)
+        else:
+            self.fbos["body"].clear(0.0, 0.0, 0.0, 0.0)
+
+        self._bind(p["reference"], cam, textures={"body": t["body"]})
+        self.fbos["reference"].use()
+        self.vaos["reference"].render(moderngl.TRIANGLE_STRIP, vertices=4, instances=n_particles)
+
+        self._bind(p["outline"], {}, threshold=float(shading.outline_threshold), softness=float(HARD.outline),
+                   textures={"ids": t["ids"], "shade": t["shade"]})
+        self.fbos["outline"].use()
+        self.fbos["outline"].clear(0.0)
+        if self.enabled["outline"]:
+            self.vaos["outline"].render(moderngl.TRIANGLES, vertices=3)
+
+        self._bind(p["diffuse"], {}, textures={"shade": t["shade"], "ramp": self.ramp})
+        self.fbos["diffuse"].use()
+        self.vaos["diffuse"].render(moderngl.TRIANGLES, vertices=3)
+
+        self.fbos["strips"].use()
+        self.fbos["strips"].clear(0.0)
+        if n_segments and self.enabled["highlight"]:
+            self._bind(p["strips"], cam, aa_px=float(HARD.aa_px), ztol=0.25 * float(self.layout.head_radius),
+                       textures={"zigzag": self.zigzag, "shade": t["shade"]})
+            ctx.enable(moderngl.BLEND)
+            ctx.blend_func = moderngl.ONE, moderngl.ONE_MINUS_SRC_COLOR  # 1 - (1 - a)(1 - b)
+            self.vaos["strips"].render(moderngl.TRIANGLE_STRIP, vertices=4, instances=n_segments)
+            ctx.disable(moderngl.BLEND)
+
+        spec = np.asarray(shading.spec_color, np.float64) * np.asarray(shading.light_color, np.float64)
+        self._bind(p["composite"], {}, spec_color=tuple(spec),
+                   outline_color=tuple(np.asarray(shading.outline_color, np.float64)),
+                   textures={"body": t["body"], "ramp": self.ramp, "diffuse": t["diffuse"],
+                             "highlight": t["highlight"], "ink": t["ink"]})
+        self.fbos["composite"].use()
+        self.vaos["composite"].render(moderngl.TRIANGLES, vertices=3)
+
+    @staticmethod
+    def _bind(program, uniforms: dict, textures: dict | None = None, **more) -> None:
+        for name, value in {**uniforms, **more}.items():
+            if name in program:  # the compiler drops uniforms a pass does not use
+                program[name].value = value
+        for unit, (name, tex) in enumerate((textures or {}).items()):
+            tex.use(location=unit)
+            if name in program:
+                program[name].value = unit
+
+    # ------------------------------------------------------------------ read-back
+
+    def _read(self, name: str, components: int) -> np.ndarray:
+        tex = self.textures[name]
+        data = np.frombuffer(tex.read(), np.float32).reshape(self.height, self.width, components)
+        return data[::-1].copy()  # GL rows start at the bottom
+
+    def read(self) -> Layers:
+        """The last frame's layers, as the JAX renderer names them."""
+        comp, shade, ids = self._read("composite", 4), self._read("shade", 4), self._read("ids", 4)
+        coverage = shade[..., 2]
+        hair = np.concatenate([comp[..., :3], coverage[..., None]], axis=-1)
+        return Layers(composite=comp, hair=hair, coverage=coverage, outline=self._read("ink", 1)[..., 0],
+                      highlight=self._read("highlight", 1)[..., 0] * coverage,
+                      diffuse=self._read("diffuse", 4)[..., :3], depth=np.where(coverage > 0.5, shade[..., 1], 0.0),
+                      reference=np.concatenate([ids, shade[..., 2:]], axis=-1), stats=dict(self.last_stats))
+
+    def release(self) -> None:
+        for group in (self.vaos, self.fbos, self.textures, self.programs):
+            for obj in group.values():
+                obj.release()
+        for obj in (self.ramp, self.zigzag, self.particle_buffer, self.strip_buffer):
+            obj.release()

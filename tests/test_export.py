@@ -1,0 +1,90 @@
+"""glTF export: the .glb passes the Khronos validator (Node package gltf-validator, installed by
+.ci/run) and loads in trimesh with the attributes SPEC 5 asks for."""
+
+import json
+import os
+import shutil
+import struct
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from diffhair import template
+from diffhair.cli import main
+from diffhair.export import export_glb, hair_ribbons
+from diffhair.templates import TEMPLATES
+
+ROOT = Path(__file__).resolve().parents[1]
+NODE_MODULES = Path(os.environ.get("DIFFHAIR_NODE_MODULES", ROOT / ".ci" / "node" / "node_modules"))
+
+
+def _gltf_json(path: Path) -> dict:
+    data = path.read_bytes()
+    magic, version, total = struct.unpack_from("<4sII", data)
+    assert magic == b"glTF" and version == 2 and total == len(data)
+    length, kind = struct.unpack_from("<I4s", data, 12)
+    assert kind == b"JSON"
+    return json.loads(data[20:20 + length])
+
+
+@pytest.mark.parametrize("name", list(TEMPLATES))
+def test_export_loads_in_trimesh_with_ribbon_attributes(tmp_path, name):
+    import trimesh
+
+    out = tmp_path / f"{name}.glb"
+    info = export_glb(template(name), out)
+    doc = _gltf_json(out)
+    attrs = doc["meshes"][0]["primitives"][0]["attributes"]
+    assert set(attrs) == {"POSITION", "NORMAL", "TANGENT", "TEXCOORD_0", "COLOR_0"}
+    assert doc["scenes"][0]["extras"]["shading"]["specular"]["shininess"] > 0
+    scene = trimesh.load(out, force="scene")
+    assert len(scene.geometry) == 2
+    total = sum(len(g.vertices) for g in scene.geometry.values())
+    assert total == info["vertices"]
+
+
+def test_ribbons_lie_in_the_tangent_plane_and_face_out():
+    style = template("bob")
+    r = hair_ribbons(style)
+    pos, nor, tan = r["POSITION"], r["NORMAL"], r["TANGENT"]
+    assert np.allclose(np.linalg.norm(nor, axis=1), 1.0, atol=1e-6)
+    assert np.allclose(np.linalg.norm(tan[:, :3], axis=1), 1.0, atol=1e-6) and set(np.unique(tan[:, 3])) == {-1.0}
+    across = pos[1::2] - pos[0::2]  # the two vertices of each particle
+    n = nor[0::2]
+    assert np.abs(np.sum(across * n, axis=1)).max() < 1e-6  # the ribbon is perpendicular to N
+    assert np.abs(np.sum(across * tan[0::2, :3], axis=1)).max() < 1e-6  # and across the strand
+    outward = pos[0::2] + 0.5 * across - np.asarray(style.head_center)
+    assert np.mean(np.sum(n * outward, axis=1) > 0) > 0.95
+    uv = r["TEXCOORD_0"]
+    assert uv[:, 0].min() == 0.0 and uv[:, 0].max() == 1.0 and set(np.unique(uv[:, 1])) == {0.0, 1.0}
+
+
+def test_export_passes_the_khronos_validator(tmp_path):
+    node = shutil.which("node")
+    if node is None or not (NODE_MODULES / "gltf-validator").is_dir():
+        if os.environ.get("DIFFHAIR_REQUIRE_VALIDATOR"):
+            pytest.fail(f"gltf-validator not found in {NODE_MODULES} (npm install --prefix .ci/node gltf-validator)")
+        pytest.skip("the Node package gltf-validator is not installed (.ci/run installs it)")
+    out = tmp_path / "long.glb"
+    assert main(["export", str(_style(tmp_path, "long")), "--out", str(out)]) == 0
+    r = subprocess.run([node, str(ROOT / "tests" / "validate_gltf.js"), str(out)], capture_output=True, text=True,
+                       env={**os.environ, "NODE_PATH": str(NODE_MODULES)})
+    assert r.returncode == 0, r.stderr
+    report = json.loads(r.stdout)
+    assert report["issues"]["numErrors"] == 0, report["issues"]["messages"][:5]
+
+
+def _style(tmp_path: Path, name: str) -> Path:
+    path = tmp_path / f"{name}.json"
+    main(["templates", "--export", name, str(path)])
+    return path
+
+
+def test_export_bad_output_is_one_line_and_exit_2(tmp_path, capsys):
+    style = _style(tmp_path, "bob")
+    assert main(["export", str(style), "--out", str(tmp_path / "x.obj")]) == 2
+    assert main(["export", str(style), "--out", str(tmp_path / "no" / "x.glb")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and all("--out" in line for line in err)

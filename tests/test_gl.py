@@ -1,0 +1,99 @@
+"""The OpenGL renderer (headless EGL: Mesa's llvmpipe here) against the JAX renderer at hard
+settings, its layers, pass toggles, and the command line's default backend."""
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from diffhair import build, head_camera, template
+from diffhair.cli import main
+from diffhair.fit.metrics import chamfer, iou
+from diffhair.gl import GLRenderer, headless_context
+from diffhair.model import pad_model
+from diffhair.render import Renderer, Sharpness
+from diffhair.render.pipeline import _larger
+from diffhair.templates import TEMPLATES
+
+SIZE = 256
+
+
+@pytest.fixture(scope="module")
+def ctx():
+    return headless_context()
+
+
+@pytest.fixture(scope="module")
+def jax_renders():
+    """Every template rendered by JAX at hard settings. The models are padded to one size and
+    share one capacity plan, so the renderer compiles once for all of them."""
+    models = {name: build(template(name)) for name in TEMPLATES}
+    sizes = [max(len(l.counts) for l, _, _ in models.values()), max(h.points.shape[1] for _, h, _ in models.values()),
+             max(l.n_specular for l, _, _ in models.values())]
+    views, config = {}, None
+    for name, (layout, hair, shading) in models.items():
+        style = template(name)
+        camera = head_camera(SIZE, SIZE, head_center=style.head_center, head_radius=style.head_radius)
+        padded, phair = pad_model(layout, hair, *sizes)
+        views[name] = (layout, hair, shading, camera, padded, phair)
+        plan = Renderer(padded, SIZE, SIZE).plan(phair, shading, camera, Sharpness.hard())
+        config = plan if config is None else _larger(config, plan)
+    out = {}
+    for name, (layout, hair, shading, camera, padded, phair) in views.items():
+        layers = Renderer(padded, SIZE, SIZE, config=config)(phair, shading, camera, Sharpness.hard())
+        out[name] = (layout, hair, shading, camera, layers)
+    return out
+
+
+@pytest.mark.parametrize("name", list(TEMPLATES))
+def test_gl_matches_the_jax_renderer_at_hard_settings(ctx, jax_renders, name):
+    layout, hair, shading, camera, want = jax_renders[name]
+    gl = GLRenderer(layout, SIZE, SIZE, ctx=ctx)
+    got = gl.render(hair, shading, camera)
+    gl.release()
+    hair_gl, hair_jax = got.coverage > 0.5, np.asarray(want.coverage) > 0.5
+    assert iou(hair_gl, hair_jax) >= 0.97
+    assert chamfer(got.outline > 0.5, np.asarray(want.outline) > 0.5) <= 1.0
+    # Same tones where both have hair (deferred ramp on the same N.L).
+    both = hair_gl & hair_jax
+    diff = np.abs(got.diffuse - np.asarray(want.diffuse))[both].max(axis=-1)
+    assert np.mean(diff > 0.05) < 0.03
+    # The highlight strips land on the same pixels.
+    hl_gl, hl_jax = got.highlight > 0.5, np.asarray(want.highlight) > 0.5
+    assert hl_jax.any() and iou(hl_gl, hl_jax) > 0.8
+
+
+def test_layers_are_well_formed_and_passes_toggle(ctx):
+    style = template("bob")
+    layout, hair, shading = build(style)
+    camera = head_camera(128, 96, head_center=style.head_center, head_radius=style.head_radius)
+    gl = GLRenderer(layout, 128, 96, ctx=ctx)
+    full = gl.render(hair, shading, camera)
+    assert full.composite.shape == (96, 128, 4) and full.coverage.shape == (96, 128)
+    for layer in (full.composite, full.coverage, full.outline, full.highlight, full.diffuse):
+        assert np.isfinite(layer).all() and layer.min() >= 0.0 and layer.max() <= 1.0 + 1e-6
+    assert (full.highlight <= full.coverage + 1e-6).all()  # highlight only on hair
+    assert full.depth[full.coverage > 0.5].min() > 0 and (full.depth[full.coverage < 0.5] == 0).all()
+    gl.enabled["outline"] = gl.enabled["highlight"] = False
+    bare = gl.render(hair, shading, camera)
+    assert full.outline.sum() > 50 and bare.outline.sum() == 0 and bare.highlight.sum() == 0
+    np.testing.assert_array_equal(bare.coverage, full.coverage)
+    gl.enabled["body"] = False
+    no_body = gl.render(hair, shading, camera)
+    # Without the head, hair behind it shows: more hair, and no skin.
+    assert no_body.coverage.sum() > full.coverage.sum()
+    gl.release()
+
+
+def test_render_cli_uses_gl_by_default_and_agrees_with_jax(tmp_path):
+    style = tmp_path / "s.json"
+    main(["templates", "--export", "long", str(style)])
+    for backend in ("gl", "jax"):
+        args = ["render", str(style), "--out", str(tmp_path / f"{backend}.png"), "--size", "160,128",
+                "--layer", "hair"]
+        assert main(args + ([] if backend == "gl" else ["--backend", "jax"])) == 0
+    masks = {}
+    for backend in ("gl", "jax"):
+        with Image.open(tmp_path / f"{backend}.png") as im:
+            assert im.size == (160, 128) and im.mode == "RGBA"
+            masks[backend] = np.asarray(im)[..., 3] > 127
+    assert iou(masks["gl"], masks["jax"]) >= 0.97
