@@ -135,6 +135,11 @@ def format_table(result: dict) -> str:
         "hair_coverage": "hair coverage (fraction of pixels)",
         "splats_per_pixel": "splats per covered pixel (mean)",
         "overflow": "capacity overflow (must be 0)",
+        "gl_fps": "OpenGL full pipeline, 512x512, frames/s",
+        "gl_frame_ms": "  per frame (median), ms",
+        "gl_host_ms": "  of which host: order, strips, upload, ms",
+        "gl_strip_segments": "  highlight strip segments per frame",
+        "gl_fps_scale": "  frames/s by particle count",
         "demo_s": "diffhair demo (fit, 512x512, cold), s",
         "demo_compile_s": "  of which tracing + compiling, s",
         "demo_hair_iou": "  its hair IoU",
@@ -146,4 +151,7 @@ def format_table(result: dict) -> str:
     for key, label in labels.items():
         if key in result:
             lines.append(f"  {label:<42} {result[key]}")
+    if "gl_renderer" in result:
+        lines.append(f"  OpenGL: {result['gl_renderer']}; {result.get('gl_particles')} particles, "
+                     f"{result.get('gl_specular_points')} specular points, template {result.get('gl_template')}")
     return "\n".join(lines)

@@ -18,3 +18,16 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 def long_model():
     style = template("long")
     return (style,) + build(style)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Tests that share a module-scoped fixture (an expensive fit, compile or render) run on one
+    xdist worker, so it is made once; all other tests are spread one by one (--dist loadgroup)."""
+    for item in items:
+        info = getattr(item, "_fixtureinfo", None)
+        if info is None:
+            continue
+        shared = sorted(name for name in item.fixturenames
+                        if any(d.scope == "module" for d in info.name2fixturedefs.get(name, ())))
+        if shared:
+            item.add_marker(pytest.mark.xdist_group(f"{item.module.__name__}:{shared[0]}"))

@@ -17,6 +17,7 @@ construction where they can and are compared in the tests where they cannot.
 
 from __future__ import annotations
 
+import time
 import warnings
 from functools import partial
 
@@ -133,6 +134,7 @@ class GLRenderer:
         first); without, the frame stays on the GPU (benchmarks finish it with ``ctx.finish``)."""
         if (camera.width, camera.height) != (self.width, self.height):
             raise ValueError(f"camera is {camera.width}x{camera.height}, renderer {self.width}x{self.height}")
+        start = time.perf_counter()
         parts = self.particles(hair)
         layout = self.layout
         center = np.asarray(layout.head_center if head_center is None else head_center, np.float32)
@@ -155,8 +157,10 @@ class GLRenderer:
         if len(segments):
             self.strip_buffer.write(segments.tobytes())
         self._set_shading(shading)
+        host = time.perf_counter() - start
         self._draw(camera, shading, center, len(order), len(segments))
-        self.last_stats = {"particles": len(order), "strip_segments": len(segments), "dropped_groups": int(dropped)}
+        self.last_stats = {"particles": len(order), "strip_segments": len(segments), "dropped_groups": int(dropped),
+                           "host_s": host}
         return self.read() if read else None
 
     def _set_shading(self, shading: ShadingParams) -> None:
