@@ -7,6 +7,8 @@ in the order it returns. Gradients never flow through it.
 
 from __future__ import annotations
 
+import heapq
+
 import numpy as np
 
 from .model import HairLayout
@@ -74,26 +76,55 @@ def monotone_pieces(distance: np.ndarray, tolerance: float) -> list[np.ndarray]:
     return pieces
 
 
-def draw_order(layout: HairLayout, positions: np.ndarray, eye: np.ndarray) -> np.ndarray:
-    """Particle indices in drawing order (back to front) for an eye position: strands in the
-    relative order, and each strand's particles far to near.
+def draw_order(layout: HairLayout, positions: np.ndarray, eye: np.ndarray,
+               twist_tolerance: float | None = None) -> np.ndarray:
+    """Particle indices in drawing order (back to front) for an eye position.
 
-    For an untwisted strand far to near is simply tip first (the paper's root list) or root
-    first (its tip list). A twisted strand is split where its eye distance turns
-    (:func:`monotone_pieces`, the paper's suggestion) and its pieces interleaved far to near, so
-    that no particle is drawn before a farther one of its strand; drawing the pieces one after
-    another instead would still paint the far end of a later piece over the near end of an
-    earlier one where they meet. Both cases are one sort by eye distance within each strand,
-    which is how this is computed: vectorised, for every view, in a fraction of a millisecond.
+    Vectorised over strands, as the real-time renderer needs it every frame: a strand whose eye
+    distance never turns back by more than the tolerance is one monotone piece, drawn tip first
+    or root first in one lexsort with all the others; only twisted strands take the piece-by-piece
+    path (:func:`monotone_pieces`, :func:`merge_far_to_near`).
     """
     pos = np.asarray(positions, dtype=np.float64)
     dist = np.linalg.norm(pos - np.asarray(eye, dtype=np.float64), axis=1)
-    first = np.asarray(layout.first)
+    first, size = np.asarray(layout.first), np.asarray(layout.size)
+    strand = np.asarray(layout.strand)
     strands = relative_order(strands_far_to_near(dist[first]), layout.left, layout.right, layout.levels)
-    rank = np.empty(layout.n_strands, np.int64)
+    tol = 0.05 * float(layout.head_radius) if twist_tolerance is None else twist_tolerance
+    # Per strand, padded (s, p): how far the distance ever falls below its running maximum
+    # (drawdown) and rises above its running minimum (drawup). If either stays within the
+    # tolerance, monotone_pieces finds a single piece.
+    s_count, p = layout.n_strands, int(max(size.max(), 1))
+    local = np.arange(len(strand)) - first[strand]
+    grid = np.full((s_count, p), np.nan)
+    grid[strand, local] = dist
+    filled = np.where(np.isnan(grid), grid[np.arange(s_count), np.maximum(size - 1, 0)][:, None], grid)
+    drawdown = np.max(np.maximum.accumulate(filled, axis=1) - filled, axis=1)
+    drawup = np.max(filled - np.minimum.accumulate(filled, axis=1), axis=1)
+    twisted = (drawdown > tol) & (drawup > tol) & (size > 0)
+    rank = np.empty(s_count, np.int64)
     rank[strands] = np.arange(len(strands))
-    # Padding strands have no particles, so they never appear; lexsort's last key is primary.
-    return np.lexsort((-dist, rank[np.asarray(layout.strand)]))
+    # One piece: tip first when the root is nearer (the paper's root list), else root first.
+    root_nearer = dist[first] < dist[first + np.maximum(size - 1, 0)]
+    key = np.where(root_nearer[strand], -local, local).astype(np.float64)
+    order = np.lexsort((key, rank[strand]))
+    # Each strand is one contiguous run of ``order``: rewrite the runs of the twisted ones.
+    starts = np.searchsorted(rank[strand[order]], rank)
+    for t in np.nonzero(twisted)[0]:
+        a, n = int(first[t]), int(size[t])
+        order[starts[t]:starts[t] + n] = a + merge_far_to_near(monotone_pieces(dist[a:a + n], tol), dist[a:a + n])
+    return order
+
+
+def merge_far_to_near(pieces: list[np.ndarray], distance: np.ndarray) -> np.ndarray:
+    """Interleave a twisted strand's pieces by eye distance, each piece keeping its own order.
+
+    Drawing the pieces one after another (the paper's suggestion taken literally) still paints
+    the far end of a later piece over the near end of an earlier one where they meet at the
+    turn; merging the far-to-near runs draws every particle after all farther ones.
+    """
+    runs = [[(-distance[i], k, i) for i in p] for k, p in enumerate(pieces)]
+    return np.array([i for _, _, i in heapq.merge(*runs)], dtype=np.int64)
 
 
 def split_count(layout: HairLayout, positions: np.ndarray, eye: np.ndarray, tolerance: float | None = None) -> int:

@@ -63,3 +63,35 @@ def test_twisted_strand_is_split_and_drawn_far_to_near():
     single = [np.arange(layout.n_particles), np.arange(layout.n_particles)[::-1]]
     assert all(_later_is_nearer(o, pos, 0.3, eye) > 0 for o in single)
     assert _later_is_nearer(order, pos, 0.3, eye) == 0
+
+
+def _loop_draw_order(layout, pos, eye, tol):
+    """The slow, obvious order: strand by strand in the relative order, each one tip first or
+    root first, or piece by piece when twisted."""
+    from diffhair.order import merge_far_to_near
+
+    dist = np.linalg.norm(pos - eye, axis=1)
+    strands = relative_order(strands_far_to_near(dist[layout.first]), layout.left, layout.right, layout.levels)
+    out = []
+    for s in strands:
+        a, n = int(layout.first[s]), int(layout.size[s])
+        pieces = monotone_pieces(dist[a:a + n], tol)
+        out.append(a + (pieces[0] if len(pieces) == 1 else merge_far_to_near(pieces, dist[a:a + n])))
+    return np.concatenate(out)
+
+
+def test_vectorised_order_matches_the_strand_by_strand_loop():
+    from diffhair import head_camera, template
+    from diffhair.templates import TEMPLATES
+
+    twisted_views = 0
+    for name in list(TEMPLATES) + ["hairpin"]:
+        layout, hair, _ = build(template(name) if name != "hairpin" else _hairpin_style())
+        pos = np.asarray(particles(layout, hair).position, np.float64)
+        for yaw in range(-180, 180, 30):
+            for pitch in (-35, 0, 35):
+                eye = np.asarray(head_camera(64, 64, yaw_deg=yaw, pitch_deg=pitch).eye, np.float64)
+                want = _loop_draw_order(layout, pos, eye, 0.05 * float(layout.head_radius))
+                np.testing.assert_array_equal(draw_order(layout, pos, eye), want)
+                twisted_views += split_count(layout, pos, eye) > 0
+    assert twisted_views > 5  # the twisted path was exercised, not only the vectorised one
