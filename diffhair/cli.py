@@ -57,6 +57,8 @@ def _parser() -> argparse.ArgumentParser:
     v = sub.add_parser("view", help="interactive window (orbit, light, toggles for each pass)")
     v.add_argument("style", metavar="STYLE.json")
     v.add_argument("--size", type=_size, default=(768, 768), metavar="W[,H]")
+    v.add_argument("--frames", type=int, help="close after this many frames (default: when the window closes)")
+    v.add_argument("--screenshot", metavar="FILE.png", help="save the last frame (with --frames)")
 
     e = sub.add_parser("export", help="export hair ribbons and the head as glTF 2.0 (.glb)")
     e.add_argument("style", metavar="STYLE.json")
@@ -248,7 +250,11 @@ def _view(args) -> int:
     from .style import load_style
     from .viewer import view
 
-    return view(load_style(args.style), args.size)
+    if args.frames is not None and args.frames < 1:
+        raise DiffhairError(f"--frames: expected at least 1, got {args.frames}")
+    if args.screenshot and args.frames is None:
+        raise DiffhairError("--screenshot needs --frames N (the frame to save)")
+    return view(load_style(args.style), args.size, frames=args.frames, screenshot=args.screenshot)
 
 
 def _bench(args) -> int:

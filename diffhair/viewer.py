@@ -8,7 +8,6 @@ Esc quits. Needs a display and the ``view`` extra (``pip install 'diffhair[view]
 from __future__ import annotations
 
 import os
-import time
 
 import jax.numpy as jnp
 import numpy as np
@@ -44,7 +43,9 @@ def _open_window(width: int, height: int, title: str):
     return glfw, window
 
 
-def view(style: Style, size: tuple[int, int]) -> int:
+def view(style: Style, size: tuple[int, int], frames: int | None = None, screenshot=None) -> int:
+    """Run the window until it is closed, or for ``frames`` frames; ``screenshot`` saves the
+    last frame shown (PNG)."""
     import moderngl
 
     from .animate import FPS, simulate
@@ -89,7 +90,8 @@ def view(style: Style, size: tuple[int, int]) -> int:
         glfw.set_key_callback(window, on_key)
         glfw.set_mouse_button_callback(window, on_button)
         glfw.set_scroll_callback(window, on_scroll)
-        while not glfw.window_should_close(window):
+        shown = 0
+        while not glfw.window_should_close(window) and (frames is None or shown < frames):
             glfw.poll_events()
             if state["drag"] is not None:
                 x, y = glfw.get_cursor_pos(window)
@@ -122,8 +124,13 @@ def view(style: Style, size: tuple[int, int]) -> int:
             renderer.textures["composite"].use(location=0)
             present["composite"].value = 0
             quad.render(moderngl.TRIANGLES, vertices=3)
+            if screenshot is not None and frames is not None and shown == frames - 1:
+                from .io import save_png
+
+                pixels = np.frombuffer(ctx.screen.read(components=3), np.uint8).reshape(fh, fw, 3)[::-1]
+                save_png(screenshot, pixels / 255.0)
             glfw.swap_buffers(window)
-            time.sleep(0.0)
+            shown += 1
     finally:
         glfw.terminate()
     return 0

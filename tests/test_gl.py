@@ -97,3 +97,43 @@ def test_render_cli_uses_gl_by_default_and_agrees_with_jax(tmp_path):
             assert im.size == (160, 128) and im.mode == "RGBA"
             masks[backend] = np.asarray(im)[..., 3] > 127
     assert iou(masks["gl"], masks["jax"]) >= 0.97
+
+
+def test_view_without_a_display_is_one_line_and_exit_2(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    style = tmp_path / "s.json"
+    main(["templates", "--export", "bob", str(style)])
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    r = subprocess.run([sys.executable, "-m", "diffhair.cli", "view", str(style)], capture_output=True, text=True,
+                       env=env)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "no display" in r.stderr
+
+
+def test_view_window_shows_what_the_headless_renderer_draws(tmp_path):
+    """The window under a virtual X display (Xvfb, which .ci/run installs): its last frame is
+    the headless render."""
+    import shutil
+    import subprocess
+    import sys
+
+    pytest.importorskip("glfw")
+    if shutil.which("xvfb-run") is None:
+        pytest.skip("xvfb-run is not installed (.ci/run installs Debian's xvfb)")
+    style = tmp_path / "s.json"
+    main(["templates", "--export", "bob", str(style)])
+    shot, want = tmp_path / "window.png", tmp_path / "headless.png"
+    r = subprocess.run(["xvfb-run", "-a", "-s", "-screen 0 640x480x24", sys.executable, "-m", "diffhair.cli", "view",
+                        str(style), "--size", "200", "--frames", "3", "--screenshot", str(shot)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert main(["render", str(style), "--out", str(want), "--size", "200"]) == 0
+    with Image.open(want) as im:
+        a = np.asarray(im.convert("RGBA"), np.float64) / 255.0
+    with Image.open(shot) as im:
+        b = np.asarray(im.convert("RGB"), np.float64) / 255.0
+    over_white = a[..., :3] * a[..., 3:] + (1.0 - a[..., 3:])
+    assert b.shape == over_white.shape and np.abs(b - over_white).mean() < 0.01
+    assert (np.abs(b - 1.0).sum(-1) > 0.1).mean() > 0.1  # something is drawn
