@@ -93,16 +93,18 @@ def _encode(images: list[np.ndarray], kind: str, fps: int, out: Path) -> bytes:
     except ImportError:
         raise DiffhairError(f"--out {out}: MP4 needs imageio-ffmpeg (pip install 'diffhair[video]'); "
                             "or write a .gif") from None
+    import subprocess
     import tempfile
 
     h, w = images[0].shape[:2]
     h, w = h - h % 2, w - w % 2  # H.264 in yuv420p wants even sizes
+    raw = b"".join(np.ascontiguousarray(im[:h, :w]).tobytes() for im in images)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "out.mp4"
-        writer = imageio_ffmpeg.write_frames(str(path), (w, h), fps=fps, codec="libx264", macro_block_size=1,
-                                             quality=8, ffmpeg_log_level="error")
-        writer.send(None)
-        for im in images:
-            writer.send(np.ascontiguousarray(im[:h, :w]))
-        writer.close()
+        cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-loglevel", "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24",
+               "-s", f"{w}x{h}", "-r", str(fps), "-i", "-", "-c:v", "libx264", "-pix_fmt", "yuv420p", "-crf", "18",
+               str(path)]
+        done = subprocess.run(cmd, input=raw, capture_output=True)
+        if done.returncode != 0:
+            raise DiffhairError(f"--out {out}: ffmpeg failed ({done.stderr.decode(errors='replace').strip()[:200]})")
         return path.read_bytes()

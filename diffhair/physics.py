@@ -166,7 +166,11 @@ class HairSimulation:
         self.rest2 = np.linalg.norm(x[:, 2:] - x[:, :-2], axis=-1)
         tt = np.asarray(t, dtype=np.float64)[self.index]
         self.shape_k = shape * (1.0 - tt) ** 2 + 0.02 * shape
-        self.damping, self.bending, self.gravity, self.margin = damping, bending, gravity, margin
+        self.damping, self.bending, self.gravity = damping, bending, gravity
+        # Collide with the head grown by ``margin``, but never push a particle past where the
+        # style itself puts it: the rest pose is collision-free, so standing still is rest.
+        rest_clearance = np.linalg.norm(x - self.center, axis=-1)
+        self.collide = np.clip(rest_clearance, self.radius, self.radius * (1.0 + margin))[..., None]
         self.x, self.v = x, np.zeros_like(x)
         self.pose = HeadPose()
 
@@ -199,7 +203,10 @@ class HairSimulation:
         x[:, :-2] += corr
         x[:, 0] = target[:, 0]  # pinned roots
         c = pose.translation + self.center
-        x = push_out(x, c, self.radius * (1.0 + self.margin))
+        rel = x[:, 1:] - c
+        dist = np.linalg.norm(rel, axis=-1, keepdims=True)
+        inside = dist < self.collide[:, 1:]
+        x[:, 1:] = np.where(inside, c + rel / np.maximum(dist, 1e-12) * self.collide[:, 1:], x[:, 1:])
         before = x.copy()
         x = keep_lengths(x, self.rest)
         # Follow-the-leader moves each particle, not its leader: give that correction back to

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 
+import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
@@ -111,7 +112,7 @@ def view(style: Style, size: tuple[int, int], frames: int | None = None, screens
             box = (fw / 2 - side / 2, fh * 0.45 - side / 2, fw / 2 + side / 2, fh * 0.45 + side / 2)
             camera = head_camera(fw, fh, head_center=style.head_center, head_radius=style.head_radius, head_box=box,
                                  yaw_deg=state["yaw"], pitch_deg=state["pitch"])
-            lit = type(shading)(**{**vars(shading), "light_direction": jnp.asarray(state["light"], jnp.float32)})
+            lit = eqx.tree_at(lambda sh: sh.light_direction, shading, jnp.asarray(state["light"], jnp.float32))
             if state["physics"] is not None:
                 parts, center, _ = next(state["physics"], (None, None, None))
                 if parts is None:

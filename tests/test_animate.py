@@ -50,10 +50,8 @@ def test_animate_writes_a_gif_and_an_mp4(tmp_path):
     info = render_animation(template("bob"), tmp_path / "a.mp4", frames=6, motion_name="wind", size=(96, 80))
     import imageio_ffmpeg
 
-    reader = imageio_ffmpeg.read_frames(str(tmp_path / "a.mp4"))
-    meta = next(reader)
-    frames = list(reader)  # the generator closes ffmpeg when exhausted
-    assert info["frames"] == 6 and len(frames) == 6 and tuple(meta["size"]) == (96, 80)
+    n_frames, seconds = imageio_ffmpeg.count_frames_and_secs(str(tmp_path / "a.mp4"))
+    assert info["frames"] == 6 and n_frames == 6 and abs(seconds - 6 / 24) < 0.05
 
 
 def test_animate_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
