@@ -137,3 +137,11 @@ def test_view_window_shows_what_the_headless_renderer_draws(tmp_path):
     over_white = a[..., :3] * a[..., 3:] + (1.0 - a[..., 3:])
     assert b.shape == over_white.shape and np.abs(b - over_white).mean() < 0.01
     assert (np.abs(b - 1.0).sum(-1) > 0.1).mean() > 0.1  # something is drawn
+
+
+def test_a_size_beyond_the_gl_buffers_is_one_line_and_exit_2(tmp_path, capsys):
+    style = tmp_path / "s.json"
+    main(["templates", "--export", "bob", str(style)])
+    assert main(["render", str(style), "--out", str(tmp_path / "x.png"), "--size", "8192"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "GiB of render targets" in err[0] and not (tmp_path / "x.png").exists()

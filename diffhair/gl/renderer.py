@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..camera import Camera
+from ..errors import DiffhairError
 from ..model import HairLayout, HairParams, Particles, ShadingParams, particles, root_fade
 from ..order import draw_order
 from ..render.highlight import link_groups, specular_groups, strip_segments
@@ -35,6 +36,9 @@ from .textures import RAMP_TEXELS, ZIGZAG_LAYERS, ZIGZAG_SIZE, ramp_texture_data
 
 #: The JAX renderer's hard settings, which the GL pipeline reproduces.
 HARD = Sharpness.hard()
+#: Render targets per pixel: five RGBA float textures and two single-channel ones.
+BYTES_PER_PIXEL = 5 * 16 + 2 * 4
+MAX_BUFFER_BYTES = 3 * 2**30
 _STRIP_KEYS = ("ax", "ay", "bx", "by", "nx", "ny", "hw", "zig", "j", "links", "o", "z")
 
 
@@ -60,7 +64,14 @@ class GLRenderer:
         import moderngl
 
         self.layout, self.width, self.height = layout, int(width), int(height)
+        need = self.width * self.height * BYTES_PER_PIXEL
+        if need > MAX_BUFFER_BYTES:
+            raise DiffhairError(f"OpenGL: {self.width}x{self.height} needs {need / 2**30:.1f} GiB of render targets "
+                                f"(at most {MAX_BUFFER_BYTES / 2**30:.0f}); render smaller, or with --backend jax")
         self.ctx = ctx if ctx is not None else headless_context()
+        limit = int(self.ctx.info.get("GL_MAX_TEXTURE_SIZE", 16384))
+        if max(self.width, self.height) > limit:
+            raise DiffhairError(f"OpenGL: {self.width}x{self.height} is over this driver's {limit} px texture limit")
         self.max_groups = max(64, 4 * layout.n_strands)
         self.enabled = {"body": True, "diffuse": True, "highlight": True, "outline": True}
         ctx = self.ctx
