@@ -62,3 +62,10 @@ def test_animate_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
     assert main(["animate", str(style), "--out", str(tmp_path / "a.gif"), "--frames", "0"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 3 and all(line.startswith("diffhair: error: --") for line in err)
+
+
+def test_the_command_line_offers_every_motion_the_physics_has():
+    # cli.py spells the presets out so that `diffhair --help` need not import the physics.
+    from diffhair import cli, physics
+
+    assert cli.MOTIONS == physics.MOTIONS
