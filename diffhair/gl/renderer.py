@@ -2,11 +2,16 @@
 
     body pass      the head sphere ray-cast per pixel: coverage, depth, N.L      body.frag
     reference      instanced billboards in the paper's order, body depth test    reference.vert/.frag
-                   -> faded strand ids (4 channels) and (N.L, depth, coverage)
-    outline        Sobel over the reference buffer, root fade kept in the ids   outline.frag
-    diffuse        the hair ramp per pixel (deferred: clean tone regions)       diffuse.frag
+                   -> one RGBA32UI texel a pixel (reference_buffer.glsl)
     strips         linked highlight strips with the zigzag texture array        strips.vert/.frag
-    composite      body, hair tones, highlight, outlines                        composite.frag
+    composite      body; the diffuse pass (the hair ramp per pixel, deferred)   composite.frag,
+                   and the outline pass (Sobel over the reference buffer) run   tones.glsl,
+                   per pixel here; highlight; outlines                          outline.glsl
+
+The outline and diffuse layers get targets of their own (outline.frag, diffuse.frag) only when a
+frame is read back. Screen-space passes cover the frame's content rectangle (head and hair), not
+the whole image, and the reference pass draws nearest-in-order first behind an "already drawn"
+depth test, so pixels no one sees are not shaded.
 
 Every program, buffer, texture and framebuffer is made once per renderer and reused; each frame
 uploads the particles in drawing order and the strip segments. The host side of a frame (drawing
@@ -36,8 +41,9 @@ from .textures import RAMP_TEXELS, ZIGZAG_LAYERS, ZIGZAG_SIZE, ramp_texture_data
 
 #: The JAX renderer's hard settings, which the GL pipeline reproduces.
 HARD = Sharpness.hard()
-#: Render targets per pixel: five RGBA float textures and two single-channel ones.
-BYTES_PER_PIXEL = 5 * 16 + 2 * 4
+#: Render targets per pixel: three RGBA float textures, the RGBA32UI reference buffer, the
+#: highlight and outline layers (one float each) and the depth buffer.
+BYTES_PER_PIXEL = 3 * 16 + 16 + 2 * 4 + 4
 MAX_BUFFER_BYTES = 3 * 2**30
 _STRIP_KEYS = ("ax", "ay", "bx", "by", "nx", "ny", "hw", "zig", "j", "links", "o", "z")
 
@@ -54,6 +60,31 @@ def _frame_inputs(layout: HairLayout, parts: Particles, shading: ShadingParams, 
 
 
 _particles = jax.jit(particles)
+
+
+def content_rect(camera: Camera, positions: np.ndarray, widths: np.ndarray, head_center, head_radius: float,
+                 margin: float = 2.0) -> tuple[int, int, int, int]:
+    """The pixel box (x0, y0, x1, y1; image rows down) that holds every billboard and the head's
+    outline, grown by the Sobel kernel's reach; the whole image when something is behind the eye.
+    The head is bounded by its bounding cube's corners: all in front of the eye, the convex hull
+    of their projections holds the sphere's."""
+    rot, eye = np.asarray(camera.rotation, np.float64), np.asarray(camera.eye, np.float64)
+    focal, principal = np.asarray(camera.focal, np.float64), np.asarray(camera.principal, np.float64)
+    cube = np.asarray(head_center, np.float64) + head_radius * np.array(
+        [[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], np.float64)
+    points = np.concatenate([np.asarray(positions, np.float64), cube]) - eye
+    pc = points @ rot.T
+    z = pc[:, 2]
+    if np.any(z <= 1e-3):
+        return 0, 0, camera.width, camera.height
+    uv = pc[:, :2] / z[:, None] * focal + principal
+    reach = np.concatenate([0.5 * np.asarray(widths, np.float64) * np.sqrt(focal[0] * focal[1]) / z[:-8] + 0.5,
+                            np.zeros(8)]) + HARD.aa_px + margin
+    lo = np.floor((uv - reach[:, None]).min(axis=0))
+    hi = np.ceil((uv + reach[:, None]).max(axis=0))
+    x0, y0 = np.clip(lo, 0, [camera.width, camera.height]).astype(int)
+    x1, y1 = np.clip(hi, 0, [camera.width, camera.height]).astype(int)
+    return int(x0), int(y0), int(max(x1, x0)), int(max(y1, y0))
 
 
 class GLRenderer:
@@ -80,24 +111,25 @@ class GLRenderer:
         def program(vert: str, frag: str):
             return ctx.program(vertex_shader=shader_source(vert), fragment_shader=shader_source(frag))
 
-        def target(components: int):
-            tex = ctx.texture(size, components, dtype="f4")
+        def target(components: int, dtype: str = "f4"):
+            tex = ctx.texture(size, components, dtype=dtype)
             tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
             tex.repeat_x = tex.repeat_y = False
             return tex
 
-        self.programs = {name: program("fullscreen.vert", f"{name}.frag")
+        self.programs = {name: program("rect.vert", f"{name}.frag")
                          for name in ("body", "outline", "diffuse", "composite")}
         self.programs["reference"] = program("reference.vert", "reference.frag")
         self.programs["strips"] = program("strips.vert", "strips.frag")
 
-        t = self.textures = {"body": target(4), "ids": target(4), "shade": target(4), "ink": target(1),
-                             "diffuse": target(4), "highlight": target(1), "composite": target(4)}
+        t = self.textures = {"body": target(4), "reference": target(4, "u4"), "highlight": target(1),
+                             "composite": target(4), "ink": target(1), "diffuse": target(4)}
+        self.depth = ctx.depth_renderbuffer(size)  # "already drawn" for the reference pass
         self.fbos = {
-            "body": ctx.framebuffer([t["body"], t["ids"], t["shade"]]),
-            "reference": ctx.framebuffer([t["ids"], t["shade"]]),
-            "outline": ctx.framebuffer([t["ink"]]), "diffuse": ctx.framebuffer([t["diffuse"]]),
+            "body": ctx.framebuffer([t["body"], t["reference"]], self.depth),
+            "reference": ctx.framebuffer([t["reference"]], self.depth),
             "strips": ctx.framebuffer([t["highlight"]]), "composite": ctx.framebuffer([t["composite"]]),
+            "outline": ctx.framebuffer([t["ink"]]), "diffuse": ctx.framebuffer([t["diffuse"]]),
         }
         self.ramp = ctx.texture((RAMP_TEXELS, 2), 4, dtype="f4")
         self.ramp.filter = (moderngl.NEAREST, moderngl.NEAREST)
@@ -122,10 +154,13 @@ class GLRenderer:
             (self.strip_buffer, "2f 2f 2f 1f 1f 1f 1f 1f 1f/i", "a", "b", "n", "hw", "zig", "rank", "links",
              "strength", "depth"),
         ])
-        # Static per particle: the strand identity faded towards the root (paper 3.3).
+        # Static per particle: the strand identity faded towards the root (paper 3.3), and the
+        # scale of its signed bytes in the reference buffer.
         ids = np.asarray(layout.ids, np.float64)[np.asarray(layout.strand)] / _ID_STEP
         self._faded = (ids * np.asarray(root_fade(np.asarray(layout.t)))[:, None]).astype(np.float32)
+        self.id_range = float(max(np.abs(self._faded).max(initial=0.0), 1e-6))
         self._parts_key = None
+        self._rect = (0, 0, self.width, self.height)
         self.last_stats: dict = {}
 
     # ------------------------------------------------------------------ frame
@@ -149,9 +184,10 @@ class GLRenderer:
         parts = self.particles(hair)
         layout = self.layout
         center = np.asarray(layout.head_center if head_center is None else head_center, np.float32)
-        eye = np.asarray(camera.eye)
-        pos = np.asarray(parts.position)
-        order = draw_order(layout, pos, eye)
+        pos, widths = np.asarray(parts.position), np.asarray(parts.width)
+        # Nearest in drawing order first: the depth test keeps the first fragment at each pixel.
+        order = draw_order(layout, pos, np.asarray(camera.eye))[::-1]
+        self._rect = content_rect(camera, pos, widths, center, float(layout.head_radius))
         ndotl, segments, dropped = _frame_inputs(layout, parts, shading, self.max_groups, camera)
         segments = np.asarray(segments, np.float32)
         segments = segments[segments[:, 10] > 0]  # drawn segments have a strength
@@ -160,7 +196,7 @@ class GLRenderer:
                           f"{self.max_groups}", RuntimeWarning, stacklevel=2)
         inst = np.empty((len(order), 10), np.float32)
         inst[:, :3] = pos[order]
-        inst[:, 3] = np.asarray(parts.width)[order]
+        inst[:, 3] = widths[order]
         inst[:, 4:8] = self._faded[order]
         inst[:, 8] = np.asarray(ndotl)[order]
         inst[:, 9] = 0.0
@@ -171,7 +207,8 @@ class GLRenderer:
         host = time.perf_counter() - start
         self._draw(camera, shading, center, len(order), len(segments))
         self.last_stats = {"particles": len(order), "strip_segments": len(segments), "dropped_groups": int(dropped),
-                           "host_s": host}
+                           "host_s": host, "content_rect": self._rect}
+        self._shading = shading
         return self.read() if read else None
 
     def _set_shading(self, shading: ShadingParams) -> None:
@@ -180,6 +217,18 @@ class GLRenderer:
         if zig != self._zig:
             self.zigzag.write(zigzag_texture_data(zig).tobytes())
             self._zig = zig
+
+    def _rect_uniforms(self) -> dict:
+        """The content rectangle in clip space (``rect``) and, for clamped texel reads, in GL
+        pixels with rows up (``box``, inclusive)."""
+        x0, y0, x1, y1 = self._rect
+        w, h = self.width, self.height
+        return {"rect": (2.0 * x0 / w - 1.0, 1.0 - 2.0 * y1 / h, 2.0 * x1 / w - 1.0, 1.0 - 2.0 * y0 / h),
+                "box": (x0, h - y1, x1 - 1, h - y0 - 1)}
+
+    def _outline_uniforms(self, shading: ShadingParams) -> dict:
+        return {"id_range": self.id_range, "threshold": float(shading.outline_threshold),
+                "softness": float(HARD.outline)}
 
     def _draw(self, camera: Camera, shading: ShadingParams, center, n_particles: int, n_segments: int) -> None:
         import moderngl
@@ -190,50 +239,44 @@ class GLRenderer:
                "eye": tuple(np.asarray(camera.eye, np.float64)), "focal": tuple(np.asarray(camera.focal, np.float64)),
                "principal": tuple(np.asarray(camera.principal, np.float64)), "viewport": (self.width, self.height)}
         light = tuple(np.asarray(shading.light_direction, np.float64))
-        ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE | moderngl.BLEND)
+        rect = self._rect_uniforms()
+        ctx.disable(moderngl.CULL_FACE | moderngl.BLEND)
+        # Only these two are read outside the content rectangle (the strips' quads reach past
+        # it; the composite is the picture): the body pass writes the others wherever they are read.
+        self.fbos["strips"].clear()
+        self.fbos["composite"].clear()
 
-        self._bind(p["body"], cam, head_center=tuple(center), head_radius=float(self.layout.head_radius),
-                   light_direction=light, aa_px=float(HARD.aa_px))
-        # The body pass also starts the reference buffer (no strand, the body visible), so no
-        # pass clears a full-size target.
+        # The body pass also starts the reference buffer and the depth test inside the rectangle.
+        ctx.enable(moderngl.DEPTH_TEST)
+        ctx.depth_func = "1"  # always: write the rectangle's depth of 1
+        self._bind(p["body"], cam, **rect, head_center=tuple(center), head_radius=float(self.layout.head_radius),
+                   light_direction=light, aa_px=float(HARD.aa_px), show=self.enabled["body"])
         self.fbos["body"].use()
-        if self.enabled["body"]:
-            self.vaos["body"].render(moderngl.TRIANGLES, vertices=3)
-        else:
-            self.fbos["body"].clear(0.0, 0.0, 0.0, 0.0)
+        self.vaos["body"].render(moderngl.TRIANGLE_STRIP, vertices=4)
 
-        self._bind(p["reference"], cam, textures={"body": t["body"]})
+        ctx.depth_func = "<"  # billboards at depth 0.5: the first drawn at a pixel stays
+        self._bind(p["reference"], cam, id_range=self.id_range, textures={"body": t["body"]})
         self.fbos["reference"].use()
         self.vaos["reference"].render(moderngl.TRIANGLE_STRIP, vertices=4, instances=n_particles)
+        ctx.disable(moderngl.DEPTH_TEST)
 
-        self._bind(p["outline"], {}, threshold=float(shading.outline_threshold), softness=float(HARD.outline),
-                   textures={"ids": t["ids"], "shade": t["shade"]})
-        self.fbos["outline"].use()
-        self.fbos["outline"].clear(0.0)
-        if self.enabled["outline"]:
-            self.vaos["outline"].render(moderngl.TRIANGLES, vertices=3)
-
-        self._bind(p["diffuse"], {}, textures={"shade": t["shade"], "ramp": self.ramp})
-        self.fbos["diffuse"].use()
-        self.vaos["diffuse"].render(moderngl.TRIANGLES, vertices=3)
-
-        self.fbos["strips"].use()
-        self.fbos["strips"].clear(0.0)
         if n_segments and self.enabled["highlight"]:
             self._bind(p["strips"], cam, aa_px=float(HARD.aa_px), ztol=0.25 * float(self.layout.head_radius),
-                       textures={"zigzag": self.zigzag, "shade": t["shade"]})
+                       id_range=self.id_range, textures={"zigzag": self.zigzag, "reference": t["reference"]})
+            self.fbos["strips"].use()
             ctx.enable(moderngl.BLEND)
             ctx.blend_func = moderngl.ONE, moderngl.ONE_MINUS_SRC_COLOR  # 1 - (1 - a)(1 - b)
             self.vaos["strips"].render(moderngl.TRIANGLE_STRIP, vertices=4, instances=n_segments)
             ctx.disable(moderngl.BLEND)
 
         spec = np.asarray(shading.spec_color, np.float64) * np.asarray(shading.light_color, np.float64)
-        self._bind(p["composite"], {}, spec_color=tuple(spec),
-                   outline_color=tuple(np.asarray(shading.outline_color, np.float64)),
-                   textures={"body": t["body"], "ramp": self.ramp, "diffuse": t["diffuse"],
-                             "highlight": t["highlight"], "ink": t["ink"]})
+        passes = (self.enabled["diffuse"], self.enabled["highlight"], self.enabled["outline"])
+        self._bind(p["composite"], {}, **rect, **self._outline_uniforms(shading), spec_color=tuple(spec),
+                   outline_color=tuple(np.asarray(shading.outline_color, np.float64)), passes=passes,
+                   textures={"body": t["body"], "reference": t["reference"], "ramp": self.ramp,
+                             "highlight": t["highlight"]})
         self.fbos["composite"].use()
-        self.vaos["composite"].render(moderngl.TRIANGLES, vertices=3)
+        self.vaos["composite"].render(moderngl.TRIANGLE_STRIP, vertices=4)
 
     @staticmethod
     def _bind(program, uniforms: dict, textures: dict | None = None, **more) -> None:
@@ -247,24 +290,50 @@ class GLRenderer:
 
     # ------------------------------------------------------------------ read-back
 
-    def _read(self, name: str, components: int) -> np.ndarray:
+    def _layer_passes(self, shading: ShadingParams) -> None:
+        """The outline and diffuse layers into targets of their own (the composite computed
+        them per pixel without storing them)."""
+        import moderngl
+
+        rect, t = self._rect_uniforms(), self.textures
+        for name in ("outline", "diffuse"):
+            self.fbos[name].clear()
+            if name == "outline" and not self.enabled["outline"]:
+                continue
+            self._bind(self.programs[name], {}, **rect, **self._outline_uniforms(shading),
+                       textures={"reference": t["reference"], "ramp": self.ramp})
+            self.fbos[name].use()
+            self.vaos[name].render(moderngl.TRIANGLE_STRIP, vertices=4)
+
+    def _read(self, name: str, components: int, dtype=np.float32) -> np.ndarray:
         tex = self.textures[name]
-        data = np.frombuffer(tex.read(), np.float32).reshape(self.height, self.width, components)
+        data = np.frombuffer(tex.read(), dtype).reshape(self.height, self.width, components)
         return data[::-1].copy()  # GL rows start at the bottom
 
     def read(self) -> Layers:
-        """The last frame's layers, as the JAX renderer names them."""
-        comp, shade, ids = self._read("composite", 4), self._read("shade", 4), self._read("ids", 4)
-        coverage = shade[..., 2]
+        """The last frame's layers, as the JAX renderer names them; nothing outside the frame's
+        content rectangle (the targets are not cleared there)."""
+        self._layer_passes(self._shading)
+        x0, y0, x1, y1 = self._rect
+        inside = np.zeros((self.height, self.width), bool)
+        inside[y0:y1, x0:x1] = True
+        ref = self._read("reference", 4, np.uint32) * inside[..., None]
+        ids = (ref[..., 0:1].view(np.uint8).astype(np.int8).astype(np.float32)
+               .reshape(self.height, self.width, 4)) * np.float32(self.id_range / 127.0)
+        depth = ref[..., 2].view(np.float32)
+        coverage = (ref[..., 3] & 0xFFFF).astype(np.float32) / 65535.0
+        body = (ref[..., 3] >> 16).astype(np.float32) / 65535.0
+        comp = self._read("composite", 4)
         hair = np.concatenate([comp[..., :3], coverage[..., None]], axis=-1)
         return Layers(composite=comp, hair=hair, coverage=coverage, outline=self._read("ink", 1)[..., 0],
                       highlight=self._read("highlight", 1)[..., 0] * coverage,
-                      diffuse=self._read("diffuse", 4)[..., :3], depth=np.where(coverage > 0.5, shade[..., 1], 0.0),
-                      reference=np.concatenate([ids, shade[..., 2:]], axis=-1), stats=dict(self.last_stats))
+                      diffuse=self._read("diffuse", 4)[..., :3], depth=np.where(coverage > 0.5, depth, 0.0),
+                      reference=np.concatenate([ids, coverage[..., None], body[..., None]], axis=-1),
+                      stats=dict(self.last_stats))
 
     def release(self) -> None:
         for group in (self.vaos, self.fbos, self.textures, self.programs):
             for obj in group.values():
                 obj.release()
-        for obj in (self.ramp, self.zigzag, self.particle_buffer, self.strip_buffer):
+        for obj in (self.ramp, self.zigzag, self.particle_buffer, self.strip_buffer, self.depth):
             obj.release()

@@ -1,14 +1,16 @@
 #version 330 core
 // Body pass: the head sphere ray-cast per pixel -> (coverage, camera depth, N.L, 0); it also
-// starts the reference buffer: no strand yet, and the body visible wherever it covers.
+// starts the reference buffer (no strand yet, the body visible wherever it covers) and, at the
+// rectangle's depth of 1, the "already drawn" depth the reference pass tests.
 #include "common.glsl"
+#include "reference_buffer.glsl"
 uniform vec3 head_center;
 uniform float head_radius;
 uniform vec3 light_direction;
 uniform float aa_px;
+uniform bool show;  // the body pass toggled off: no head
 layout(location = 0) out vec4 body;
-layout(location = 1) out vec4 ids;
-layout(location = 2) out vec4 shade;  // (N.L, depth, hair coverage, visible body)
+layout(location = 1) out uvec4 reference;
 
 void main() {
     vec2 uv = fragment_pixel();
@@ -22,9 +24,8 @@ void main() {
     vec3 point = eye + t * ray;
     float depth = t * dot(ray, cam_z);
     float scale = sqrt(focal.x * focal.y) / max(depth, 1e-6);
-    float coverage = smoothstep01((head_radius - closest) * scale / aa_px + 0.5);
+    float coverage = show ? smoothstep01((head_radius - closest) * scale / aa_px + 0.5) : 0.0;
     vec3 normal = (point - head_center) / head_radius;
     body = vec4(coverage, depth, dot(normal, light_direction), 0.0);
-    ids = vec4(0.0);
-    shade = vec4(0.0, 0.0, 0.0, coverage);
+    reference = uvec4(0u, 0u, 0u, uint(round(coverage * 65535.0)) << 16);
 }

@@ -1,25 +1,36 @@
 #version 330 core
-// Composite (paper 3.5): cel-shaded body, hair tones, highlight strips on the hair, black
-// outlines on top; straight RGBA.
+// Composite (paper 3.5): cel-shaded body, hair tones (the diffuse pass, deferred), highlight
+// strips on the hair, outlines (the Sobel pass) on top; straight RGBA. The diffuse and outline
+// passes run here, per pixel, rather than into targets of their own: the frame then writes and
+// reads two full-size targets fewer.
+#include "common.glsl"
+#include "reference_buffer.glsl"
+#include "outline.glsl"
+#include "tones.glsl"
 uniform sampler2D body;
-uniform sampler2D ramp;      // row 1: skin tones over N.L in [-1, 1]
-uniform sampler2D diffuse;   // rgb, hair coverage
+uniform usampler2D reference;
+uniform sampler2D ramp;
 uniform sampler2D highlight;
-uniform sampler2D ink;
+uniform ivec4 box;
+uniform float id_range;
+uniform float threshold;
+uniform float softness;
 uniform vec3 spec_color;
 uniform vec3 outline_color;
+uniform bvec3 passes;  // diffuse, highlight, outline
 out vec4 composite;
 
 void main() {
     ivec2 p = ivec2(gl_FragCoord.xy);
     vec4 b = texelFetch(body, p, 0);
-    vec4 h = texelFetch(diffuse, p, 0);
-    float cov = h.a;
-    float hl = texelFetch(highlight, p, 0).r * cov;
-    float k = texelFetch(ink, p, 0).r;
-    vec3 rgb = texture(ramp, vec2(0.5 * b.z + 0.5, 0.75)).rgb * b.x;
+    Reference r = unpack_reference(texelFetch(reference, p, 0), id_range);
+    float cov = r.coverage;
+    vec3 tone = hair_tone(ramp, passes.x ? r.ndotl : 1.0);  // without the diffuse pass: flat
+    float hl = passes.y ? texelFetch(highlight, p, 0).r * cov : 0.0;
+    float k = passes.z ? outline_ink(reference, p, box, id_range, threshold, softness) : 0.0;
+    vec3 rgb = skin_tone(ramp, b.z) * b.x;
     float a = b.x;
-    rgb = h.rgb * cov + rgb * (1.0 - cov);      a = cov + a * (1.0 - cov);
+    rgb = tone * cov + rgb * (1.0 - cov);       a = cov + a * (1.0 - cov);
     rgb = spec_color * hl + rgb * (1.0 - hl);   a = hl + a * (1.0 - hl);
     rgb = outline_color * k + rgb * (1.0 - k);  a = k + a * (1.0 - k);
     composite = vec4(rgb / max(a, 1e-6), a);

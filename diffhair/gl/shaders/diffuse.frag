@@ -1,11 +1,16 @@
 #version 330 core
-// Diffuse pass (paper 3.4.1), deferred: the toon ramp applied per pixel to the N.L the reference
-// pass left there, so tone regions have clean boundaries (not the paper's figure-10 bands).
-uniform sampler2D shade;
-uniform sampler2D ramp;  // row 0: hair tones over N.L in [-1, 1]
+// The diffuse layer on its own (read back on request; the composite computes the same tones):
+// the toon ramp applied per pixel to the N.L the reference pass left there (deferred, so tone
+// regions have clean boundaries, not the paper's figure-10 bands).
+#include "common.glsl"
+#include "reference_buffer.glsl"
+#include "tones.glsl"
+uniform usampler2D reference;
+uniform sampler2D ramp;
+uniform float id_range;
 out vec4 diffuse;
 
 void main() {
-    vec4 s = texelFetch(shade, ivec2(gl_FragCoord.xy), 0);
-    diffuse = vec4(texture(ramp, vec2(0.5 * s.x + 0.5, 0.25)).rgb, s.z);
+    Reference r = unpack_reference(texelFetch(reference, ivec2(gl_FragCoord.xy), 0), id_range);
+    diffuse = vec4(hair_tone(ramp, r.ndotl), r.coverage);
 }

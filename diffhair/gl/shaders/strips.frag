@@ -3,8 +3,10 @@
 // links, so a strip of any length is neither stretched nor squashed. Hidden where hair nearer
 // than the strip covers the pixel. Blended as 1 - prod(1 - alpha).
 #include "common.glsl"
+#include "reference_buffer.glsl"
 uniform sampler2DArray zigzag;  // x: position along the whole strip, y: across in half widths
-uniform sampler2D shade;        // hair (N.L, depth, coverage, 0)
+uniform usampler2D reference;
+uniform float id_range;
 uniform float aa_px;
 uniform float ztol;
 in vec2 pixel;
@@ -30,8 +32,8 @@ void main() {
     float y = (v / hw + 1.0) / (2.0 + zig);
     float band = (y < 0.0 || y > 1.0) ? 0.0 : texture(zigzag, vec3(s, y, layer)).r;
     float ends = smoothstep01((u * len + 0.5) / aa_px + 0.5) * smoothstep01(((1.0 - u) * len + 0.5) / aa_px + 0.5);
-    vec4 hair = texelFetch(shade, ivec2(gl_FragCoord.xy), 0);
-    float zhair = hair.z > 0.5 ? hair.y : 1.0e6;
+    Reference hair = unpack_reference(texelFetch(reference, ivec2(gl_FragCoord.xy), 0), id_range);
+    float zhair = hair.coverage > 0.5 ? hair.depth : 1.0e6;
     float visible = zhair + ztol > v_shade.y ? 1.0 : 0.0;
     alpha = v_shade.x * band * ends * visible;
 }
