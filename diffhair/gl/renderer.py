@@ -39,8 +39,10 @@ from ..render.pipeline import _ID_STEP, Layers, Sharpness
 from .context import headless_context, shader_source
 from .textures import RAMP_TEXELS, ZIGZAG_LAYERS, ZIGZAG_SIZE, ramp_texture_data, zigzag_texture_data
 
-#: The JAX renderer's hard settings, which the GL pipeline reproduces.
+#: The JAX renderer's hard settings, which the GL pipeline reproduces (and two of them as host
+#: floats: a JAX scalar in numpy arithmetic would turn it into JAX calls).
 HARD = Sharpness.hard()
+AA_PX, OUTLINE_SOFTNESS = float(HARD.aa_px), float(HARD.outline)
 #: Render targets per pixel: three RGBA float textures, the RGBA32UI reference buffer, the
 #: highlight and outline layers (one float each) and the depth buffer.
 BYTES_PER_PIXEL = 3 * 16 + 16 + 2 * 4 + 4
@@ -79,7 +81,7 @@ def content_rect(camera: Camera, positions: np.ndarray, widths: np.ndarray, head
         return 0, 0, camera.width, camera.height
     uv = pc[:, :2] / z[:, None] * focal + principal
     reach = np.concatenate([0.5 * np.asarray(widths, np.float64) * np.sqrt(focal[0] * focal[1]) / z[:-8] + 0.5,
-                            np.zeros(8)]) + HARD.aa_px + margin
+                            np.zeros(8)]) + AA_PX + margin
     lo = np.floor((uv - reach[:, None]).min(axis=0))
     hi = np.ceil((uv + reach[:, None]).max(axis=0))
     x0, y0 = np.clip(lo, 0, [camera.width, camera.height]).astype(int)
@@ -184,11 +186,12 @@ class GLRenderer:
         parts = self.particles(hair)
         layout = self.layout
         center = np.asarray(layout.head_center if head_center is None else head_center, np.float32)
+        # JAX runs the highlight's host side on its own threads while numpy does the order.
+        ndotl, segments, dropped = _frame_inputs(layout, parts, shading, self.max_groups, camera)
         pos, widths = np.asarray(parts.position), np.asarray(parts.width)
         # Nearest in drawing order first: the depth test keeps the first fragment at each pixel.
         order = draw_order(layout, pos, np.asarray(camera.eye))[::-1]
         self._rect = content_rect(camera, pos, widths, center, float(layout.head_radius))
-        ndotl, segments, dropped = _frame_inputs(layout, parts, shading, self.max_groups, camera)
         segments = np.asarray(segments, np.float32)
         segments = segments[segments[:, 10] > 0]  # drawn segments have a strength
         if int(dropped):
@@ -228,7 +231,7 @@ class GLRenderer:
 
     def _outline_uniforms(self, shading: ShadingParams) -> dict:
         return {"id_range": self.id_range, "threshold": float(shading.outline_threshold),
-                "softness": float(HARD.outline)}
+                "softness": OUTLINE_SOFTNESS}
 
     def _draw(self, camera: Camera, shading: ShadingParams, center, n_particles: int, n_segments: int) -> None:
         import moderngl
@@ -250,18 +253,19 @@ class GLRenderer:
         ctx.enable(moderngl.DEPTH_TEST)
         ctx.depth_func = "1"  # always: write the rectangle's depth of 1
         self._bind(p["body"], cam, **rect, head_center=tuple(center), head_radius=float(self.layout.head_radius),
-                   light_direction=light, aa_px=float(HARD.aa_px), show=self.enabled["body"])
+                   light_direction=light, aa_px=AA_PX, show=self.enabled["body"])
         self.fbos["body"].use()
         self.vaos["body"].render(moderngl.TRIANGLE_STRIP, vertices=4)
 
         ctx.depth_func = "<"  # billboards at depth 0.5: the first drawn at a pixel stays
-        self._bind(p["reference"], cam, id_range=self.id_range, textures={"body": t["body"]})
+        self._bind(p["reference"], cam, id_range=self.id_range, head_center=tuple(center),
+                   head_radius=float(self.layout.head_radius), textures={"body": t["body"]})
         self.fbos["reference"].use()
         self.vaos["reference"].render(moderngl.TRIANGLE_STRIP, vertices=4, instances=n_particles)
         ctx.disable(moderngl.DEPTH_TEST)
 
         if n_segments and self.enabled["highlight"]:
-            self._bind(p["strips"], cam, aa_px=float(HARD.aa_px), ztol=0.25 * float(self.layout.head_radius),
+            self._bind(p["strips"], cam, aa_px=AA_PX, ztol=0.25 * float(self.layout.head_radius),
                        id_range=self.id_range, textures={"zigzag": self.zigzag, "reference": t["reference"]})
             self.fbos["strips"].use()
             ctx.enable(moderngl.BLEND)

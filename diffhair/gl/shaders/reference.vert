@@ -1,25 +1,38 @@
 #version 330 core
-// Reference pass: one instance per hair particle, in drawing order; its billboard is expanded
-// here from the particle's centre and width (a screen-aligned square around the round splat).
+// Reference pass: one instance per hair particle, nearest in drawing order first; its billboard
+// is expanded here from the particle's centre and width (a screen-aligned square around the
+// round splat). Nothing is interpolated: the fragment needs only the centre and the radius.
 #include "common.glsl"
+uniform vec3 head_center;
+uniform float head_radius;
 in vec2 corner;         // per vertex: (-1, -1) .. (1, 1)
 in vec3 position;       // per instance
 in float width;         // billboard diameter, world units
 in vec4 faded_id;       // strand identity times the root fade g(t)
 in float ndotl;
-out vec2 centre;
-out float radius;
+flat out vec3 v_disc;   // centre (pixels), radius squared
 flat out vec4 v_id;
 flat out float v_ndotl;
 flat out float v_depth;
+flat out int v_behind;  // could the head be in front of this particle somewhere on its square?
 
 void main() {
     vec3 pc = to_camera(position);
     float z = max(pc.z, 1e-6);
-    centre = pc.xy / z * focal + principal;
-    radius = max(0.5 * width * sqrt(focal.x * focal.y) / z, 1e-3);
+    float scale = sqrt(focal.x * focal.y);
+    vec2 centre = pc.xy / z * focal + principal;
+    float radius = max(0.5 * width * scale / z, 1e-3);
+    v_disc = vec3(centre, radius * radius);
     v_id = faded_id;
     v_ndotl = ndotl;
     v_depth = pc.z;
-    gl_Position = pc.z > 1e-3 ? pixel_to_clip(centre + corner * (radius + 0.5)) : vec4(2.0, 2.0, 2.0, 1.0);
+    // The head is in front of nothing nearer than its nearest point, and a point of it (centre
+    // + e, |e| <= r, depth >= near) projects within f r / near (1 + |c.xy| / c.z) of its centre's
+    // projection.
+    vec3 hc = to_camera(head_center);
+    float near = hc.z - head_radius;
+    vec2 head_px = hc.xy / hc.z * focal + principal;
+    float reach = near > 1e-3 ? max(focal.x, focal.y) * head_radius / near * (1.0 + length(hc.xy) / hc.z) : 1e30;
+    v_behind = (pc.z > near && length(centre - head_px) < reach + 1.5 * radius + 1.0) ? 1 : 0;
+    gl_Position = pc.z > 1e-3 ? pixel_to_clip(centre + corner * (radius + 0.01)) : vec4(2.0, 2.0, 2.0, 1.0);
 }
