@@ -84,6 +84,37 @@ def test_layers_are_well_formed_and_passes_toggle(ctx):
     gl.release()
 
 
+@pytest.mark.parametrize("name", ["long", "spiky"])
+def test_fast_paths_draw_exactly_what_the_slow_paths_draw(ctx, name):
+    """Skipping the body test where the head cannot hide a particle (and particles it hides
+    wholly), the content rectangle, and nearest-first drawing behind a depth test, against
+    testing every fragment over the whole image: the same pixels, bit for bit."""
+    from diffhair.gl import renderer as gl_renderer
+
+    style = template(name)
+    layout, hair, shading = build(style)
+    fast, slow = GLRenderer(layout, 160, 120, ctx=ctx), GLRenderer(layout, 160, 120, ctx=ctx)
+    slow.cull = False
+    whole = gl_renderer.content_rect
+    views = [dict(yaw_deg=y, pitch_deg=p) for y, p in ((0, 0), (40, 10), (-75, -20), (180, 0))]
+    views.append(dict(head_box=(20, 10, 140, 130)))  # close up: the hair leaves the image
+    try:
+        for view in views:
+            camera = head_camera(160, 120, head_center=style.head_center, head_radius=style.head_radius, **view)
+            got = fast.render(hair, shading, camera)
+            gl_renderer.content_rect = lambda camera, *a, **k: (0, 0, camera.width, camera.height)
+            want = slow.render(hair, shading, camera)
+            gl_renderer.content_rect = whole
+            x0, y0, x1, y1 = got.stats["content_rect"]
+            assert (x1 - x0) * (y1 - y0) < 160 * 120 or "head_box" in view
+            for layer in ("reference", "coverage", "outline", "diffuse", "highlight", "composite", "depth"):
+                np.testing.assert_array_equal(getattr(got, layer), getattr(want, layer), err_msg=f"{layer} {view}")
+    finally:
+        gl_renderer.content_rect = whole
+        fast.release()
+        slow.release()
+
+
 def test_render_cli_uses_gl_by_default_and_agrees_with_jax(tmp_path):
     style = tmp_path / "s.json"
     main(["templates", "--export", "long", str(style)])

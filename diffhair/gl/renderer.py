@@ -43,9 +43,9 @@ from .textures import RAMP_TEXELS, ZIGZAG_LAYERS, ZIGZAG_SIZE, ramp_texture_data
 #: floats: a JAX scalar in numpy arithmetic would turn it into JAX calls).
 HARD = Sharpness.hard()
 AA_PX, OUTLINE_SOFTNESS = float(HARD.aa_px), float(HARD.outline)
-#: Render targets per pixel: three RGBA float textures, the RGBA32UI reference buffer, the
-#: highlight and outline layers (one float each) and the depth buffer.
-BYTES_PER_PIXEL = 3 * 16 + 16 + 2 * 4 + 4
+#: Render targets per pixel: the body and the diffuse layer (RGBA float), the RGBA32UI reference
+#: buffer, the 8-bit picture and highlight, the outline layer (float) and the depth buffer.
+BYTES_PER_PIXEL = 2 * 16 + 16 + 4 + 1 + 4 + 4
 MAX_BUFFER_BYTES = 3 * 2**30
 _STRIP_KEYS = ("ax", "ay", "bx", "by", "nx", "ny", "hw", "zig", "j", "links", "o", "z")
 
@@ -107,6 +107,9 @@ class GLRenderer:
             raise DiffhairError(f"OpenGL: {self.width}x{self.height} is over this driver's {limit} px texture limit")
         self.max_groups = max(64, 4 * layout.n_strands)
         self.enabled = {"body": True, "diffuse": True, "highlight": True, "outline": True}
+        #: Skip the body test for particles the head cannot hide, and particles it hides wholly
+        #: (False: test every fragment; the same picture, slower).
+        self.cull = True
         ctx = self.ctx
         size = (self.width, self.height)
 
@@ -124,8 +127,8 @@ class GLRenderer:
         self.programs["reference"] = program("reference.vert", "reference.frag")
         self.programs["strips"] = program("strips.vert", "strips.frag")
 
-        t = self.textures = {"body": target(4), "reference": target(4, "u4"), "highlight": target(1),
-                             "composite": target(4), "ink": target(1), "diffuse": target(4)}
+        t = self.textures = {"body": target(4), "reference": target(4, "u4"), "highlight": target(1, "f1"),
+                             "composite": target(4, "f1"), "ink": target(1), "diffuse": target(4)}
         self.depth = ctx.depth_renderbuffer(size)  # "already drawn" for the reference pass
         self.fbos = {
             "body": ctx.framebuffer([t["body"], t["reference"]], self.depth),
@@ -253,13 +256,14 @@ class GLRenderer:
         ctx.enable(moderngl.DEPTH_TEST)
         ctx.depth_func = "1"  # always: write the rectangle's depth of 1
         self._bind(p["body"], cam, **rect, head_center=tuple(center), head_radius=float(self.layout.head_radius),
-                   light_direction=light, aa_px=AA_PX, show=self.enabled["body"])
+                   light_direction=light, aa_px=AA_PX, body_shown=self.enabled["body"])
         self.fbos["body"].use()
         self.vaos["body"].render(moderngl.TRIANGLE_STRIP, vertices=4)
 
         ctx.depth_func = "<"  # billboards at depth 0.5: the first drawn at a pixel stays
         self._bind(p["reference"], cam, id_range=self.id_range, head_center=tuple(center),
-                   head_radius=float(self.layout.head_radius), textures={"body": t["body"]})
+                   head_radius=float(self.layout.head_radius), body_shown=self.enabled["body"],
+                   cull=self.cull, textures={"body": t["body"]})
         self.fbos["reference"].use()
         self.vaos["reference"].render(moderngl.TRIANGLE_STRIP, vertices=4, instances=n_particles)
         ctx.disable(moderngl.DEPTH_TEST)
@@ -311,8 +315,11 @@ class GLRenderer:
 
     def _read(self, name: str, components: int, dtype=np.float32) -> np.ndarray:
         tex = self.textures[name]
-        data = np.frombuffer(tex.read(), dtype).reshape(self.height, self.width, components)
-        return data[::-1].copy()  # GL rows start at the bottom
+        if tex.dtype == "f1":  # 8-bit targets (the picture, the highlight) read as floats in [0, 1]
+            data = np.frombuffer(tex.read(), np.uint8).astype(np.float32) / 255.0
+        else:
+            data = np.frombuffer(tex.read(), dtype)
+        return data.reshape(self.height, self.width, components)[::-1].copy()  # GL rows start at the bottom
 
     def read(self) -> Layers:
         """The last frame's layers, as the JAX renderer names them; nothing outside the frame's

@@ -8,7 +8,7 @@ uniform vec3 head_center;
 uniform float head_radius;
 uniform vec3 light_direction;
 uniform float aa_px;
-uniform bool show;  // the body pass toggled off: no head
+uniform bool body_shown;  // false: the body pass toggled off, no head
 layout(location = 0) out vec4 body;
 layout(location = 1) out uvec4 reference;
 
@@ -24,7 +24,7 @@ void main() {
     vec3 point = eye + t * ray;
     float depth = t * dot(ray, cam_z);
     float scale = sqrt(focal.x * focal.y) / max(depth, 1e-6);
-    float coverage = show ? smoothstep01((head_radius - closest) * scale / aa_px + 0.5) : 0.0;
+    float coverage = body_shown ? smoothstep01((head_radius - closest) * scale / aa_px + 0.5) : 0.0;
     vec3 normal = (point - head_center) / head_radius;
     body = vec4(coverage, depth, dot(normal, light_direction), 0.0);
     reference = uvec4(0u, 0u, 0u, uint(round(coverage * 65535.0)) << 16);

@@ -1,5 +1,6 @@
 #version 330 core
-// The diffuse layer on its own (read back on request; the composite computes the same tones):
+// The diffuse layer on its own (read back on request; the composite computes the same tones),
+// zero where there is no hair:
 // the toon ramp applied per pixel to the N.L the reference pass left there (deferred, so tone
 // regions have clean boundaries, not the paper's figure-10 bands).
 #include "common.glsl"
@@ -12,5 +13,5 @@ out vec4 diffuse;
 
 void main() {
     Reference r = unpack_reference(texelFetch(reference, ivec2(gl_FragCoord.xy), 0), id_range);
-    diffuse = vec4(hair_tone(ramp, r.ndotl), r.coverage);
+    diffuse = vec4(hair_tone(ramp, r.ndotl) * r.coverage, r.coverage);
 }
