@@ -89,6 +89,22 @@ def content_rect(camera: Camera, positions: np.ndarray, widths: np.ndarray, head
     return int(x0), int(y0), int(max(x1, x0)), int(max(y1, y0))
 
 
+def head_footprint(camera: Camera, head_center, head_radius: float) -> tuple[float, float, float]:
+    """Where the head sphere can be in the image: its centre's projection (pixels) and a reach
+    beyond which no pixel sees it. A point c + e of the sphere (|e| <= r, depth >= c.z - r)
+    projects within f r / (c.z - r) (1 + |c.xy| / c.z) of c's projection; the silhouette's
+    anti-aliasing and a pixel more are added. Unbounded when the eye is at or in the head."""
+    rot, eye = np.asarray(camera.rotation, np.float64), np.asarray(camera.eye, np.float64)
+    focal, principal = np.asarray(camera.focal, np.float64), np.asarray(camera.principal, np.float64)
+    hc = rot @ (np.asarray(head_center, np.float64) - eye)
+    near = hc[2] - head_radius
+    if near <= 1e-3:
+        return 0.0, 0.0, 1e30
+    uv = hc[:2] / hc[2] * focal + principal
+    reach = focal.max() * head_radius / near * (1.0 + np.hypot(*hc[:2]) / hc[2]) + AA_PX + 1.0
+    return float(uv[0]), float(uv[1]), float(reach)
+
+
 class GLRenderer:
     """Renders one model's layout at one image size; ``ctx`` defaults to a headless EGL context
     (a window passes its own)."""
@@ -246,6 +262,9 @@ class GLRenderer:
                "principal": tuple(np.asarray(camera.principal, np.float64)), "viewport": (self.width, self.height)}
         light = tuple(np.asarray(shading.light_direction, np.float64))
         rect = self._rect_uniforms()
+        head = {"head_center": tuple(center), "head_radius": float(self.layout.head_radius),
+                "head_px": head_footprint(camera, center, float(self.layout.head_radius)),
+                "body_shown": self.enabled["body"]}
         ctx.disable(moderngl.CULL_FACE | moderngl.BLEND)
         # Only these two are read outside the content rectangle (the strips' quads reach past
         # it; the composite is the picture): the body pass writes the others wherever they are read.
@@ -255,15 +274,13 @@ class GLRenderer:
         # The body pass also starts the reference buffer and the depth test inside the rectangle.
         ctx.enable(moderngl.DEPTH_TEST)
         ctx.depth_func = "1"  # always: write the rectangle's depth of 1
-        self._bind(p["body"], cam, **rect, head_center=tuple(center), head_radius=float(self.layout.head_radius),
-                   light_direction=light, aa_px=AA_PX, body_shown=self.enabled["body"])
+        self._bind(p["body"], cam, **rect, **head, light_direction=light, aa_px=AA_PX)
         self.fbos["body"].use()
         self.vaos["body"].render(moderngl.TRIANGLE_STRIP, vertices=4)
 
         ctx.depth_func = "<"  # billboards at depth 0.5: the first drawn at a pixel stays
-        self._bind(p["reference"], cam, id_range=self.id_range, head_center=tuple(center),
-                   head_radius=float(self.layout.head_radius), body_shown=self.enabled["body"],
-                   cull=self.cull, textures={"body": t["body"]})
+        self._bind(p["reference"], cam, **head, id_range=self.id_range, cull=self.cull,
+                   textures={"body": t["body"]})
         self.fbos["reference"].use()
         self.vaos["reference"].render(moderngl.TRIANGLE_STRIP, vertices=4, instances=n_particles)
         ctx.disable(moderngl.DEPTH_TEST)

@@ -6,6 +6,7 @@
 uniform vec3 head_center;
 uniform float head_radius;
 uniform bool body_shown;
+uniform vec3 head_px;  // the head's footprint: projected centre and reach, pixels
 uniform bool cull;  // false: test every fragment against the body (the slow reference)
 in vec2 corner;         // per vertex: (-1, -1) .. (1, 1)
 in vec3 position;       // per instance
@@ -28,17 +29,13 @@ void main() {
     v_id = faded_id;
     v_ndotl = ndotl;
     v_depth = pc.z;
-    // The head is in front of nothing nearer than its nearest point, and a point of it (centre
-    // + e, |e| <= r, depth >= near) projects within f r / near (1 + |c.xy| / c.z) of its centre's
-    // projection.
+    // The head is in front of nothing nearer than its nearest point, nor outside its footprint.
     vec3 hc = to_camera(head_center);
     float near = hc.z - head_radius;
-    vec2 head_px = hc.xy / hc.z * focal + principal;
-    float reach = near > 1e-3 ? max(focal.x, focal.y) * head_radius / near * (1.0 + length(hc.xy) / hc.z) : 1e30;
-    float off = length(centre - head_px);
-    v_behind = (!cull || (body_shown && pc.z > near && off < reach + 1.5 * radius + 1.0)) ? 1 : 0;
+    float off = length(centre - head_px.xy);
+    v_behind = (!cull || (body_shown && pc.z > near && off < head_px.z + 1.5 * radius + 1.0)) ? 1 : 0;
     // Wholly hidden: behind the head's centre plane and inside the projection of the head's
     // disc in that plane (the ray meets the sphere before the disc) -- no fragment to shade.
-    bool hidden = cull && body_shown && pc.z >= hc.z && off + 1.5 * radius + 1.0 < min(focal.x, focal.y) * head_radius / hc.z;
+    bool hidden = cull && body_shown && near > 1e-3 && pc.z >= hc.z && off + 1.5 * radius + 1.0 < min(focal.x, focal.y) * head_radius / hc.z;
     gl_Position = pc.z > 1e-3 && !hidden ? pixel_to_clip(centre + corner * (radius + 0.01)) : vec4(2.0, 2.0, 2.0, 1.0);
 }
