@@ -43,6 +43,8 @@ from .textures import RAMP_TEXELS, ZIGZAG_LAYERS, ZIGZAG_SIZE, ramp_texture_data
 #: floats: a JAX scalar in numpy arithmetic would turn it into JAX calls).
 HARD = Sharpness.hard()
 AA_PX, OUTLINE_SOFTNESS = float(HARD.aa_px), float(HARD.outline)
+#: The ring round the body and reference targets (reference_buffer.glsl's PAD).
+PAD = 1
 #: Render targets per pixel: the body and the diffuse layer (RGBA float), the RGBA32UI reference
 #: buffer, the 8-bit picture and highlight, the outline layer (float) and the depth buffer.
 BYTES_PER_PIXEL = 2 * 16 + 16 + 4 + 1 + 4 + 4
@@ -132,7 +134,7 @@ class GLRenderer:
         def program(vert: str, frag: str):
             return ctx.program(vertex_shader=shader_source(vert), fragment_shader=shader_source(frag))
 
-        def target(components: int, dtype: str = "f4"):
+        def target(components: int, dtype: str = "f4", size=size):
             tex = ctx.texture(size, components, dtype=dtype)
             tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
             tex.repeat_x = tex.repeat_y = False
@@ -143,9 +145,13 @@ class GLRenderer:
         self.programs["reference"] = program("reference.vert", "reference.frag")
         self.programs["strips"] = program("strips.vert", "strips.frag")
 
-        t = self.textures = {"body": target(4), "reference": target(4, "u4"), "highlight": target(1, "f1"),
-                             "composite": target(4, "f1"), "ink": target(1), "diffuse": target(4)}
-        self.depth = ctx.depth_renderbuffer(size)  # "already drawn" for the reference pass
+        # The body and reference targets have a ring of PAD pixels round the image, drawn like the
+        # rest, so the outline's Sobel reads its neighbours without a bounds test.
+        padded = (self.width + 2 * PAD, self.height + 2 * PAD)
+        t = self.textures = {"body": target(4, size=padded), "reference": target(4, "u4", size=padded),
+                             "highlight": target(1, "f1"), "composite": target(4, "f1"), "ink": target(1),
+                             "diffuse": target(4)}
+        self.depth = ctx.depth_renderbuffer(padded)  # "already drawn" for the reference pass
         self.fbos = {
             "body": ctx.framebuffer([t["body"], t["reference"]], self.depth),
             "reference": ctx.framebuffer([t["reference"]], self.depth),
@@ -240,13 +246,13 @@ class GLRenderer:
             self.zigzag.write(zigzag_texture_data(zig).tobytes())
             self._zig = zig
 
-    def _rect_uniforms(self) -> dict:
-        """The content rectangle in clip space (``rect``) and, for clamped texel reads, in GL
-        pixels with rows up (``box``, inclusive)."""
+    def _rect_uniform(self, grow: int = 0) -> tuple:
+        """The content rectangle grown by ``grow`` pixels, in the clip space of the image
+        (``grow`` = 0) or of the padded targets (``grow`` = PAD: the ring the Sobel reads)."""
         x0, y0, x1, y1 = self._rect
-        w, h = self.width, self.height
-        return {"rect": (2.0 * x0 / w - 1.0, 1.0 - 2.0 * y1 / h, 2.0 * x1 / w - 1.0, 1.0 - 2.0 * y0 / h),
-                "box": (x0, h - y1, x1 - 1, h - y0 - 1)}
+        w, h = self.width + 2 * grow, self.height + 2 * grow
+        x1, y1 = x1 + 2 * grow, y1 + 2 * grow  # shifted by grow, grown by grow
+        return 2.0 * x0 / w - 1.0, 1.0 - 2.0 * y1 / h, 2.0 * x1 / w - 1.0, 1.0 - 2.0 * y0 / h
 
     def _outline_uniforms(self, shading: ShadingParams) -> dict:
         return {"id_range": self.id_range, "threshold": float(shading.outline_threshold),
@@ -257,14 +263,17 @@ class GLRenderer:
 
         ctx, p, t = self.ctx, self.programs, self.textures
         rot = np.asarray(camera.rotation, np.float64)
+        principal = np.asarray(camera.principal, np.float64)
         cam = {"cam_x": tuple(rot[0]), "cam_y": tuple(rot[1]), "cam_z": tuple(rot[2]),
                "eye": tuple(np.asarray(camera.eye, np.float64)), "focal": tuple(np.asarray(camera.focal, np.float64)),
-               "principal": tuple(np.asarray(camera.principal, np.float64)), "viewport": (self.width, self.height)}
+               "principal": tuple(principal), "viewport": (self.width, self.height)}
+        # The body and reference passes draw into the padded targets: the image moved by PAD.
+        padded = {**cam, "principal": tuple(principal + PAD), "viewport": (self.width + 2 * PAD, self.height + 2 * PAD)}
         light = tuple(np.asarray(shading.light_direction, np.float64))
-        rect = self._rect_uniforms()
+        rect = {"rect": self._rect_uniform()}
+        u, v, reach = head_footprint(camera, center, float(self.layout.head_radius))
         head = {"head_center": tuple(center), "head_radius": float(self.layout.head_radius),
-                "head_px": head_footprint(camera, center, float(self.layout.head_radius)),
-                "body_shown": self.enabled["body"]}
+                "head_px": (u + PAD, v + PAD, reach), "body_shown": self.enabled["body"]}
         ctx.disable(moderngl.CULL_FACE | moderngl.BLEND)
         # Only these two are read outside the content rectangle (the strips' quads reach past
         # it; the composite is the picture): the body pass writes the others wherever they are read.
@@ -274,12 +283,12 @@ class GLRenderer:
         # The body pass also starts the reference buffer and the depth test inside the rectangle.
         ctx.enable(moderngl.DEPTH_TEST)
         ctx.depth_func = "1"  # always: write the rectangle's depth of 1
-        self._bind(p["body"], cam, **rect, **head, light_direction=light, aa_px=AA_PX)
+        self._bind(p["body"], padded, rect=self._rect_uniform(PAD), **head, light_direction=light, aa_px=AA_PX)
         self.fbos["body"].use()
         self.vaos["body"].render(moderngl.TRIANGLE_STRIP, vertices=4)
 
         ctx.depth_func = "<"  # billboards at depth 0.5: the first drawn at a pixel stays
-        self._bind(p["reference"], cam, **head, id_range=self.id_range, cull=self.cull,
+        self._bind(p["reference"], padded, **head, id_range=self.id_range, cull=self.cull,
                    textures={"body": t["body"]})
         self.fbos["reference"].use()
         self.vaos["reference"].render(moderngl.TRIANGLE_STRIP, vertices=4, instances=n_particles)
@@ -320,7 +329,7 @@ class GLRenderer:
         them per pixel without storing them)."""
         import moderngl
 
-        rect, t = self._rect_uniforms(), self.textures
+        rect, t = {"rect": self._rect_uniform()}, self.textures
         for name in ("outline", "diffuse"):
             self.fbos[name].clear()
             if name == "outline" and not self.enabled["outline"]:
@@ -336,7 +345,7 @@ class GLRenderer:
             data = np.frombuffer(tex.read(), np.uint8).astype(np.float32) / 255.0
         else:
             data = np.frombuffer(tex.read(), dtype)
-        return data.reshape(self.height, self.width, components)[::-1].copy()  # GL rows start at the bottom
+        return data.reshape(tex.height, tex.width, components)[::-1].copy()  # GL rows start at the bottom
 
     def read(self) -> Layers:
         """The last frame's layers, as the JAX renderer names them; nothing outside the frame's
@@ -345,7 +354,7 @@ class GLRenderer:
         x0, y0, x1, y1 = self._rect
         inside = np.zeros((self.height, self.width), bool)
         inside[y0:y1, x0:x1] = True
-        ref = self._read("reference", 4, np.uint32) * inside[..., None]
+        ref = self._read("reference", 4, np.uint32)[PAD:-PAD, PAD:-PAD] * inside[..., None]
         ids = (ref[..., 0:1].view(np.uint8).astype(np.int8).astype(np.float32)
                .reshape(self.height, self.width, 4)) * np.float32(self.id_range / 127.0)
         depth = ref[..., 2].view(np.float32)

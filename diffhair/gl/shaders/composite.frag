@@ -11,7 +11,6 @@ uniform sampler2D body;
 uniform usampler2D reference;
 uniform sampler2D ramp;
 uniform sampler2D highlight;
-uniform ivec4 box;
 uniform float id_range;
 uniform float threshold;
 uniform float softness;
@@ -21,13 +20,13 @@ uniform bvec3 passes;  // diffuse, highlight, outline
 out vec4 composite;
 
 void main() {
-    ivec2 p = ivec2(gl_FragCoord.xy);
-    vec4 b = texelFetch(body, p, 0);
-    Reference r = unpack_reference(texelFetch(reference, p, 0), id_range);
+    ivec2 q = ivec2(gl_FragCoord.xy) + PAD;  // this pixel in the padded body and reference targets
+    vec4 b = texelFetch(body, q, 0);
+    Reference r = unpack_reference(texelFetch(reference, q, 0), id_range);
     float cov = r.coverage;
     vec3 tone = hair_tone(ramp, passes.x ? r.ndotl : 1.0);  // without the diffuse pass: flat
-    float hl = passes.y ? texelFetch(highlight, p, 0).r * cov : 0.0;
-    float k = passes.z ? outline_ink(reference, p, box, id_range, threshold, softness) : 0.0;
+    float hl = passes.y ? texelFetch(highlight, ivec2(gl_FragCoord.xy), 0).r * cov : 0.0;
+    float k = passes.z ? outline_ink(reference, q, id_range, threshold, softness) : 0.0;
     vec3 rgb = skin_tone(ramp, b.z) * b.x;
     float a = b.x;
     rgb = tone * cov + rgb * (1.0 - cov);       a = cov + a * (1.0 - cov);

@@ -12,6 +12,6 @@ uniform float id_range;
 out vec4 diffuse;
 
 void main() {
-    Reference r = unpack_reference(texelFetch(reference, ivec2(gl_FragCoord.xy), 0), id_range);
+    Reference r = unpack_reference(texelFetch(reference, ivec2(gl_FragCoord.xy) + PAD, 0), id_range);
     diffuse = vec4(hair_tone(ramp, r.ndotl) * r.coverage, r.coverage);
 }

@@ -4,12 +4,11 @@
 #include "reference_buffer.glsl"
 #include "outline.glsl"
 uniform usampler2D reference;
-uniform ivec4 box;
 uniform float id_range;
 uniform float threshold;
 uniform float softness;
 out float ink;
 
 void main() {
-    ink = outline_ink(reference, ivec2(gl_FragCoord.xy), box, id_range, threshold, softness);
+    ink = outline_ink(reference, ivec2(gl_FragCoord.xy) + PAD, id_range, threshold, softness);
 }

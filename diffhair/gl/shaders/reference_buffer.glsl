@@ -3,7 +3,10 @@
 //   x  the strand identity faded by g(t), 4 signed bytes scaled by id_range
 //   y  N.L (float bits)        z  camera depth (float bits)
 //   w  hair coverage (low 16 bits) and visible body coverage (high 16 bits), unorm
-// A cleared texel (all zero) reads as "nothing here".
+// A cleared texel (all zero) reads as "nothing here". The body and reference targets have a ring
+// of PAD pixels round the image (drawn like the rest), so a pass over the image reads the
+// texel of its pixel p at p + PAD, and its neighbours without a bounds test.
+const int PAD = 1;
 struct Reference {
     vec4 ids;
     float ndotl;

@@ -32,7 +32,7 @@ void main() {
     float y = (v / hw + 1.0) / (2.0 + zig);
     float band = (y < 0.0 || y > 1.0) ? 0.0 : texture(zigzag, vec3(s, y, layer)).r;
     float ends = smoothstep01((u * len + 0.5) / aa_px + 0.5) * smoothstep01(((1.0 - u) * len + 0.5) / aa_px + 0.5);
-    Reference hair = unpack_reference(texelFetch(reference, ivec2(gl_FragCoord.xy), 0), id_range);
+    Reference hair = unpack_reference(texelFetch(reference, ivec2(gl_FragCoord.xy) + PAD, 0), id_range);
     float zhair = hair.coverage > 0.5 ? hair.depth : 1.0e6;
     float visible = zhair + ztol > v_shade.y ? 1.0 : 0.0;
     alpha = v_shade.x * band * ends * visible;
