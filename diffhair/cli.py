@@ -129,21 +129,15 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _fit(args, drawing=None, head_box=None) -> int:
-    from PIL import Image
-
     from .camera import parse_head_box
     from .fit import FitInterrupted, FitOptions, fit
+    from .fit.target import drawing_size
     from .style import load_style
 
     drawing = Path(drawing or args.drawing)
     init = load_style(args.init) if getattr(args, "init", None) else None
     if head_box is None and getattr(args, "head_box", None):
-        try:
-            with Image.open(drawing) as im:
-                w, h = im.size
-        except (OSError, ValueError) as e:
-            raise DiffhairError(f"{drawing}: cannot read the image ({e})") from None
-        head_box = parse_head_box(args.head_box, w, h)
+        head_box = parse_head_box(args.head_box, *drawing_size(drawing))
     options = FitOptions(mode=getattr(args, "mode", "color"), head_box=head_box,
                          template=getattr(args, "template", "auto"), init=init, steps=args.steps, size=args.size,
                          seed=args.seed)

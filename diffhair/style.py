@@ -247,6 +247,10 @@ def _strand(s: Any, path: str) -> Strand:
     if len(pts) > MAX_POINTS_PER_STRAND:
         raise StyleError(f"{path}.points: at most {MAX_POINTS_PER_STRAND} points, got {len(pts)}")
     arr = np.array([_vec(p, f"{path}.points[{j}]", 3) for j, p in enumerate(pts)], dtype=np.float64)
+    # Repeated points are fine (the spline copes); a strand of one repeated point has no length,
+    # so no tangent, normal or width profile.
+    if np.ptp(arr, axis=0).max() <= 1e-9 * max(1.0, np.abs(arr).max()):
+        raise StyleError(f"{path}.points: all points coincide (at {arr[0].tolist()}); a strand needs a length")
     width = _num(_req(s, "width", path + "."), f"{path}.width", 1e-4, MAX_COORD)
     level = _int(s.get("level", 1), f"{path}.level", 0, 2)
     return Strand(arr, width, level)

@@ -14,6 +14,7 @@ the renderer draws its outline.
 from __future__ import annotations
 
 import warnings
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,24 +36,49 @@ LEVELS = 3
 
 def load_drawing(path: str | Path) -> np.ndarray:
     """The drawing as float RGB in [0, 1], transparency composited over white."""
+    with _checked_image(path) as img:
+        img.load()
+        return _to_rgb(img)
+
+
+def drawing_size(path: str | Path) -> tuple[int, int]:
+    """The drawing's (width, height), read from its header with the same checks as
+    :func:`load_drawing` (no pixels decoded)."""
+    with _checked_image(path) as img:
+        return img.size
+
+
+@contextmanager
+def _checked_image(path: str | Path):
+    """The opened image, closed however reading ends; every way reading can fail (no file, not
+    an image, truncated, a header claiming too many pixels, an unsupported format, over the size
+    limit) is a one-line DiffhairError naming the file."""
     path = Path(path)
     if not path.is_file():
         raise DiffhairError(f"{path}: no such file")
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("error", Image.DecompressionBombWarning)
-            img = Image.open(path)
-            if img.format not in FORMATS:
-                raise DiffhairError(f"{path}: unsupported image format {img.format}; use PNG, JPEG or WebP")
-            w, h = img.size
-            if max(w, h) > MAX_SIDE:
-                raise DiffhairError(f"{path}: image is {w}x{h} pixels; the limit is {MAX_SIDE} px a side "
-                                    f"(downscale it first)")
-            img.load()
+            with Image.open(path) as img:
+                if img.format not in FORMATS:
+                    raise DiffhairError(f"{path}: unsupported image format {img.format}; use PNG, JPEG or WebP")
+                w, h = img.size
+                if max(w, h) > MAX_SIDE:
+                    raise DiffhairError(f"{path}: image is {w}x{h} pixels; the limit is {MAX_SIDE} px a side "
+                                        f"(downscale it first)")
+                yield img
     except DiffhairError:
         raise
-    except (OSError, ValueError, SyntaxError, Image.DecompressionBombError, Image.DecompressionBombWarning) as e:
+    except (Image.DecompressionBombError, Image.DecompressionBombWarning) as e:  # before it is decoded
+        raise DiffhairError(f"{path}: the image's header claims more pixels than is safe to decode ({e}); "
+                            f"the limit is {MAX_SIDE} px a side") from None
+    except (OSError, ValueError, SyntaxError) as e:
         raise DiffhairError(f"{path}: cannot read the image ({e})") from None
+
+
+def _to_rgb(img: Image.Image) -> np.ndarray:
+    """A decoded image as float RGB in [0, 1]: 16-bit and float gray scaled by their range,
+    palette and gray through RGBA, transparency composited over white."""
     if img.mode in ("I;16", "I;16B", "I;16L", "I", "F"):  # 16-bit and float gray
         a = np.asarray(img, dtype=np.float64)
         top = 65535.0 if img.mode.startswith("I;16") or a.max() > 255 else 255.0

@@ -1,0 +1,319 @@
+"""Hostile inputs (SPEC 6, issue 5): files people send each other, through the command line and the
+Python API. Every one is answered with one line and exit code 2 on the command line, a
+``DiffhairError`` (a ``ValueError``) from the API, and nothing written half."""
+
+import io
+import json
+import re
+import struct
+import subprocess
+import sys
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from diffhair.cli import main
+from diffhair.errors import DiffhairError, StyleError
+from diffhair.fit import load_drawing, prepare_target
+from diffhair.style import load_style, save_style, style_from_dict
+from diffhair.templates import template
+
+DRAWINGS = Path(__file__).resolve().parents[1] / "docs" / "drawings"
+BOB_BOX = (151, 145, 361, 355)
+
+
+def _cli(*args, cwd=None):
+    r = subprocess.run([sys.executable, "-m", "diffhair.cli", *map(str, args)], capture_output=True, text=True,
+                       cwd=cwd, timeout=600)
+    return r.returncode, r.stderr.strip().splitlines()
+
+
+def _one_line_exit_2(code, err, needle):
+    assert code == 2, err
+    # "diffhair: error:", or argparse's "diffhair fit: error:" for a malformed argument
+    assert len(err) == 1 and re.match(r"diffhair( \w+)?: error: ", err[0]) and "Traceback" not in err[0], err
+    assert needle in err[0], err
+
+
+def _png_chunk(kind: bytes, data: bytes) -> bytes:
+    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
+
+def _png(width: int, height: int, depth: int, color: int, rows: bytes | None) -> bytes:
+    """A PNG written by hand: any header (a decompression bomb claims what it likes) and rows."""
+    head = _png_chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, depth, color, 0, 0, 0))
+    body = _png_chunk(b"IDAT", zlib.compress(rows)) if rows is not None else b""
+    return b"\x89PNG\r\n\x1a\n" + head + body + _png_chunk(b"IEND", b"")
+
+
+def _bad_images(tmp: Path) -> dict[str, tuple[Path, str]]:
+    """name -> (file, what the message must say)."""
+    png = (DRAWINGS / "bob.png").read_bytes()
+    jpg = (DRAWINGS / "swept.jpg").read_bytes()
+    files = {
+        "empty.png": (b"", "cannot read the image"),
+        "empty.jpg": (b"", "cannot read the image"),
+        "truncated.png": (png[: len(png) // 2], "cannot read the image"),
+        "truncated.jpg": (jpg[: len(jpg) // 3], "cannot read the image"),
+        "text.png": (b"this is not a picture\n" * 20, "cannot read the image"),
+        "bomb.png": (_png(100_000, 100_000, 8, 2, None), "the limit is 8192 px a side"),
+        "gif.png": (_gif(), "unsupported image format GIF"),
+    }
+    out = {}
+    for name, (data, needle) in files.items():
+        (tmp / name).write_bytes(data)
+        out[name] = (tmp / name, needle)
+    return out
+
+
+def _gif() -> bytes:
+    buf = io.BytesIO()
+    Image.new("P", (8, 8)).save(buf, format="GIF")
+    return buf.getvalue()
+
+
+# ----------------------------------------------------------------------------- images
+
+
+def test_bad_images_raise_diffhair_errors_from_the_api(tmp_path):
+    for name, (path, needle) in _bad_images(tmp_path).items():
+        with pytest.raises(DiffhairError, match=needle) as e:
+            load_drawing(path)
+        assert isinstance(e.value, ValueError) and str(path) in str(e.value) and "\n" not in str(e.value), name
+
+
+@pytest.mark.parametrize("head_box", [None, "151,145,361,355"])
+def test_bad_images_through_fit_are_one_line_and_write_nothing(tmp_path, head_box):
+    for name, (path, needle) in _bad_images(tmp_path).items():
+        out = tmp_path / f"out-{name}"
+        code, err = _cli("fit", path, "--out", out, *(["--head-box", head_box] if head_box else []))
+        _one_line_exit_2(code, err, needle)
+        assert not out.exists() or not any(out.iterdir()), name
+
+
+def _rows(a: np.ndarray) -> bytes:
+    """PNG scanlines (filter 0) of a big-endian array (h, w[, c])."""
+    h = a.shape[0]
+    flat = a.reshape(h, -1)
+    return b"".join(b"\x00" + row.tobytes() for row in flat)
+
+
+def test_16_bit_and_palette_pngs_read_like_their_8_bit_source(tmp_path):
+    with Image.open(DRAWINGS / "bob.png") as im:
+        rgb8 = np.asarray(im.convert("RGB"))
+    h, w, _ = rgb8.shape
+    rgb16 = (rgb8.astype(np.uint16) * 257).astype(">u2")
+    gray8 = np.asarray(Image.fromarray(rgb8).convert("L"))
+    cases = {
+        "rgb16.png": _png(w, h, 16, 2, _rows(rgb16)),
+        "gray16.png": _png(w, h, 16, 0, _rows((gray8.astype(np.uint16) * 257).astype(">u2"))),
+    }
+    buf = io.BytesIO()
+    Image.fromarray(rgb8).quantize(colors=64).save(buf, format="PNG")  # a palette ("P") PNG
+    cases["palette.png"] = buf.getvalue()
+    want = prepare_target(load_drawing(DRAWINGS / "bob.png"), "color", BOB_BOX, size=128)
+    for name, data in cases.items():
+        (tmp_path / name).write_bytes(data)
+        rgb = load_drawing(tmp_path / name)
+        assert rgb.shape == (h, w, 3) and rgb.dtype == np.float64 and 0 <= rgb.min() and rgb.max() <= 1, name
+        if name == "gray16.png":
+            np.testing.assert_allclose(rgb[..., 0], gray8 / 255.0, atol=1e-6)
+            continue
+        got = prepare_target(rgb, "color", BOB_BOX, size=128)
+        agree = np.mean((got.labels == want.labels))
+        assert agree > 0.99, (name, agree)
+
+
+# ----------------------------------------------------------------------------- style files
+
+
+def _style_dict() -> dict:
+    from diffhair.style import style_to_dict
+
+    return json.loads(json.dumps(style_to_dict(template("bob"))))
+
+
+def _hostile_styles() -> dict[str, tuple[bytes, str]]:
+    """name -> (file bytes, what the message must say)."""
+    d = _style_dict()
+
+    def edit(fn):
+        e = json.loads(json.dumps(d))
+        fn(e)
+        return json.dumps(e).encode()
+
+    def put(path, value):
+        def fn(e):
+            *head, last = path
+            for k in head:
+                e = e[k]
+            e[last] = value
+        return fn
+
+    def drop(path):
+        def fn(e):
+            *head, last = path
+            for k in head:
+                e = e[k]
+            del e[last]
+        return fn
+
+    n = 10_000
+    return {
+        "wrong type: strands": (edit(put(["strands"], "many")), "strands: expected a list, got the string"),
+        "wrong type: radius": (edit(put(["head", "radius"], "1.0")), "head.radius: expected a number"),
+        "wrong type: point": (edit(put(["strands", 0, "points", 1], {"x": 1})), "strands[0].points"),
+        "wrong type: bool": (edit(put(["model", "particles"], True)), "model.particles: expected an integer"),
+        "wrong type: top": (b"[1, 2, 3]", "expected an object"),
+        "missing: head": (edit(drop(["head"])), "head: missing"),
+        "missing: points": (edit(drop(["strands", 3, "points"])), "strands[3].points: missing"),
+        "missing: everything": (b"{}", "format"),
+        "NaN": (edit(put(["strands", 0, "points", 0, 1], "__nan__")).replace(b'"__nan__"', b"NaN"),
+                "NaN is not allowed"),
+        "Infinity": (edit(put(["shading", "zigzag"], "__inf__")).replace(b'"__inf__"', b"Infinity"),
+                     "Infinity is not allowed"),
+        "-Infinity": (edit(put(["head", "radius"], "__inf__")).replace(b'"__inf__"', b"-Infinity"),
+                      "-Infinity is not allowed"),
+        "huge number": (edit(put(["head", "radius"], 1e308 * 10 if False else 1e300)), "head.radius"),
+        "1e7 strands": (edit(put(["strands"], "__big__")).replace(b'"__big__"', b"[" + b",".join([b"0"] * 10**7) + b"]"),
+                        "strands: at most 4096 strands, got 10000000"),
+        "1e7 numbers in a point": (edit(put(["strands", 0, "points"], "__big__")).replace(
+            b'"__big__"', b"[[" + b",".join([b"0"] * 10**7) + b"]]"), "strands[0].points"),
+        "nesting 10000 deep": (b"[" * n + b"]" * n, "nested too deeply"),
+        "nesting in a field": (edit(put(["name"], "__deep__")).replace(b'"__deep__"', b"[" * n + b"]" * n),
+                               "nested too deeply"),
+        "unknown version": (edit(put(["version"], 99)), "version: this diffhair reads version 1, got 99"),
+        "unknown format": (edit(put(["format"], "blender-hair")), "format: expected"),
+        "one point": (edit(lambda e: e["strands"][2].update(points=e["strands"][2]["points"][:1])),
+                      "strands[2].points: needs at least 2 points, got 1"),
+        "coincident points": (edit(lambda e: e["strands"][1].update(points=[[0.1, 1.2, 0.3]] * 4)),
+                              "strands[1].points: all points coincide"),
+        "non-UTF-8": (b'{"name": "\xff\xfe bad"}', "not UTF-8"),
+        "binary junk": (bytes(range(256)) * 4, "not UTF-8"),
+        "empty file": (b"", "not valid JSON"),
+        "truncated": (json.dumps(d).encode()[:500], "not valid JSON"),
+    }
+
+
+@pytest.fixture(scope="module")
+def hostile_style_files(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("hostile-styles")
+    files = {}
+    for i, (name, (data, needle)) in enumerate(_hostile_styles().items()):
+        path = folder / f"style-{i:02d}.json"
+        path.write_bytes(data)
+        files[name] = (path, needle)
+    return files
+
+
+def test_hostile_style_files_raise_style_errors_from_the_api(hostile_style_files):
+    for name, (path, needle) in hostile_style_files.items():
+        with pytest.raises(StyleError) as e:
+            load_style(path)
+        msg = str(e.value)
+        assert isinstance(e.value, ValueError) and needle in msg and "\n" not in msg, (name, msg)
+        assert len(msg) < 400, (name, msg)  # the message quotes no megabytes of input
+
+
+def test_hostile_style_files_through_the_cli_are_one_line(hostile_style_files, tmp_path, capsys):
+    # In-process (main() is what the console script runs): 25 files x 4 commands in seconds.
+    for name, (path, needle) in hostile_style_files.items():
+        for command in (["render", path, "--out", tmp_path / "x.png", "--size", "64"],
+                        ["export", path, "--out", tmp_path / "x.glb"],
+                        ["animate", path, "--out", tmp_path / "x.gif", "--frames", "2"],
+                        ["fit", DRAWINGS / "bob.png", "--out", tmp_path / "fit", "--init", path]):
+            code = main([str(a) for a in command])
+            _one_line_exit_2(code, capsys.readouterr().err.strip().splitlines(), needle)
+        assert not any(tmp_path.iterdir()), name
+
+
+def test_a_style_dictionary_is_checked_like_a_file():
+    d = _style_dict()
+    d["strands"][0]["points"][0] = [float("nan"), 0.0, 0.0]
+    with pytest.raises(StyleError, match=r"strands\[0\].points\[0\]\[0\]: expected a finite number"):
+        style_from_dict(d)
+
+
+def test_partly_coincident_points_are_accepted_and_render_without_nan():
+    from diffhair.gl import GLRenderer
+    from diffhair.model import build, particles
+
+    d = _style_dict()
+    pts = d["strands"][0]["points"]
+    d["strands"][0]["points"] = [pts[0], pts[0], pts[1], pts[1], pts[2]]  # repeated control points
+    style = style_from_dict(d)
+    layout, hair, shading = build(style)
+    parts = particles(layout, hair)
+    for field in ("position", "tangent", "normal", "width"):
+        assert np.isfinite(np.asarray(getattr(parts, field))).all(), field
+    from diffhair.camera import head_camera
+
+    camera = head_camera(96, 96, head_center=style.head_center, head_radius=style.head_radius)
+    gl = GLRenderer(layout, 96, 96)
+    layers = gl.render(hair, shading, camera)
+    gl.release()
+    assert all(np.isfinite(getattr(layers, k)).all() for k in ("composite", "outline", "highlight", "depth"))
+
+
+# ----------------------------------------------------------------------------- arguments and outputs
+
+
+def test_a_head_box_outside_the_image(tmp_path):
+    drawing = DRAWINGS / "bob.png"
+    for box in ("400,400,900,900", "-10,0,100,100", "100,100,50,200", "0,0,4,4", "1,2,3", "a,b,c,d", "nan,0,1,1"):
+        code, err = _cli("fit", drawing, "--out", tmp_path / "o", f"--head-box={box}")
+        _one_line_exit_2(code, err, "--head-box")
+    assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())
+
+
+def test_unwritable_output_folders(tmp_path):
+    style = tmp_path / "s.json"
+    save_style(template("bob"), style)
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    drawing = DRAWINGS / "bob.png"
+    cases = [
+        (["render", style, "--out", blocker / "x.png"], "a-file"),
+        (["render", style, "--out", tmp_path / "missing" / "x.png"], "does not exist"),
+        (["export", style, "--out", blocker / "x.glb"], "a-file"),
+        (["animate", style, "--out", blocker / "x.gif", "--frames", "2"], "a-file"),
+        (["templates", "--export", "bob", blocker / "x.json"], "a-file"),
+        (["fit", drawing, "--out", blocker / "sub"], "--out"),
+    ]
+    import os
+
+    if os.geteuid() != 0:  # root writes anywhere: a read-only folder means nothing to it
+        locked = tmp_path / "locked"
+        locked.mkdir(mode=0o500)
+        cases += [(["render", style, "--out", locked / "x.png"], "locked"),
+                  (["fit", drawing, "--out", locked / "sub"], "locked")]
+    for args, needle in cases:
+        code, err = _cli(*args)
+        _one_line_exit_2(code, err, needle)
+    assert blocker.read_text() == "not a folder"
+
+
+def test_a_full_disk_leaves_no_half_written_file(tmp_path, monkeypatch, capsys):
+    """ENOSPC in the middle of writing (what a full disk does): one line, exit 2, the file that
+    was there before is untouched and no temporary file is left."""
+    import os
+
+    style = tmp_path / "s.json"
+    save_style(template("bob"), style)
+    out = tmp_path / "x.png"
+    out.write_bytes(b"the previous picture")
+    real_fsync = os.fsync
+
+    def full(fd):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", full)
+    assert main(["render", str(style), "--out", str(out), "--size", "64"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "No space left on device" in err[0]
+    monkeypatch.setattr(os, "fsync", real_fsync)
+    assert out.read_bytes() == b"the previous picture"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.json", "x.png"]
