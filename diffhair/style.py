@@ -108,7 +108,8 @@ def style_to_dict(style: Style) -> dict[str, Any]:
         "head": {"center": _floats(style.head_center), "radius": float(style.head_radius)},
         "model": {"particles": int(style.particles), "shift_x": float(style.shift_x),
                   "specular_ratio": float(style.specular_ratio), "seed": int(style.seed)},
-        "strands": [{"points": np.round(np.asarray(s.points, dtype=np.float64), 6).tolist(),
+        # Every float as Python's shortest repr that reads back exactly: save-load is the identity.
+        "strands": [{"points": np.asarray(s.points, dtype=np.float64).tolist(),
                      "width": float(s.width), "level": int(s.level)} for s in style.strands],
         "shading": {
             "light_direction": _floats(sh.light_direction),
