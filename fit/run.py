@@ -219,6 +219,9 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
     fingerprint = options.fingerprint(drawing.read_bytes())
 
     ckpt = _load_checkpoint(out / CHECKPOINT, fingerprint) if resume else None
+    if ckpt is not None and ckpt.get("phase", "main") == "trials":
+        log("resuming: the interrupted fit had not finished its template trials; trying again")
+        ckpt = None
     if options.init is not None:
         names = [("init", options.init)]
     elif ckpt is not None:
@@ -244,12 +247,17 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
     bar = _progress(options.steps, progress)
     bar.update(step)
     cand = cands[0]
+    # From here an interruption (Ctrl-C, SIGTERM: KeyboardInterrupt) at any moment writes a
+    # checkpoint and the current style. Until the trials pick a template the checkpoint says so,
+    # and --resume runs them again.
+    phase = "trials" if ckpt is None and len(cands) > 1 else "main"
     try:
         if ckpt is None:
             # Brief trials of every candidate; keep the one that matches best.
             trials = {}
             n_trial = min(TRIAL_STEPS, options.steps) if len(cands) > 1 else 0
             for c in cands:
+                cand = c
                 c.stage = AdamStage(c.problem, config, c.p0)
                 h: list[dict] = []
                 for i in range(n_trial):
@@ -259,8 +267,9 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
                     bar.set_description(f"trial {c.name}")
                 c.history = h
             cand = min(cands, key=lambda c: trials[c.name])
-            clock.lap("trials")
             history, step = cand.history, n_trial
+            phase = "main"
+            clock.lap("trials")
             bar.update(n_trial)
             if len(cands) > 1:
                 log("template trials: " + ", ".join(f"{n} {v:.5f}" for n, v in trials.items()) + f" -> {cand.name}")
@@ -272,25 +281,29 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
             if on_step is not None:
                 on_step(i + 1, history)
             if (i + 1) % 25 == 0:
-                _save_checkpoint(out, cand, history, i + 1, fingerprint)
+                _save_progress(out, cand, history, i + 1, fingerprint, phase)
     except KeyboardInterrupt:
         bar.close()
-        _save_checkpoint(out, cand, history, len(history), fingerprint)
-        hair, shading = cand.stage.hair()
-        save_style(to_style(cand.style, cand.layout, hair, shading), out / "style.json")
+        if cand.stage is None:  # interrupted before its first step: its initial state
+            cand.stage = AdamStage(cand.problem, config, cand.p0)
+        _save_progress(out, cand, history if phase == "main" else [], len(history) if phase == "main" else 0,
+                       fingerprint, phase)
         raise FitInterrupted(out) from None
     bar.close()
-    _save_checkpoint(out, cand, history, options.steps, fingerprint)
+    _save_progress(out, cand, history, options.steps, fingerprint, phase)
     clock.lap("adam")
 
-    hair, shading = cand.stage.hair()
-    hair = _outside_head(cand, hair)
-    refine = {}
-    if options.refine and target.mode == "color":
-        shading, refine = refine_shading(cand.layout, hair, shading, cand.camera, cand.problem.maps)
-    clock.lap("refine")
-    style = to_style(cand.style, cand.layout, hair, shading)
-    result = _finish(out, target, cand, style, hair, shading, history, refine, options, clock, config)
+    try:  # the checkpoint holds every step: --resume does only what follows
+        hair, shading = cand.stage.hair()
+        hair = _outside_head(cand, hair)
+        refine = {}
+        if options.refine and target.mode == "color":
+            shading, refine = refine_shading(cand.layout, hair, shading, cand.camera, cand.problem.maps)
+        clock.lap("refine")
+        style = to_style(cand.style, cand.layout, hair, shading)
+        result = _finish(out, target, cand, style, hair, shading, history, refine, options, clock, config)
+    except KeyboardInterrupt:
+        raise FitInterrupted(out) from None
     log(f"fitted {cand.name} in {result.report['seconds']:.1f} s: hair IoU {result.report['hair_iou']:.3f}, "
         f"silhouette chamfer {result.report['silhouette_chamfer_px']:.2f} px -> {out}")
     return result
@@ -418,7 +431,16 @@ def _check_out(out: Path) -> None:
         raise DiffhairError(f"--out {out}: folder is not writable ({e.strerror or e})") from None
 
 
-def _save_checkpoint(out: Path, cand: Candidate, history: list, step: int, fingerprint: dict) -> None:
+def _save_progress(out: Path, cand: Candidate, history: list, step: int, fingerprint: dict, phase: str) -> None:
+    """The checkpoint, then the style it holds: wherever a checkpoint is, a style.json of at
+    least that progress is beside it (both written atomically)."""
+    _save_checkpoint(out, cand, history, step, fingerprint, phase)
+    hair, shading = cand.stage.hair()
+    save_style(to_style(cand.style, cand.layout, hair, shading), out / "style.json")
+
+
+def _save_checkpoint(out: Path, cand: Candidate, history: list, step: int, fingerprint: dict,
+                     phase: str = "main") -> None:
     import io
 
     p_leaves = jax.tree.leaves(cand.stage.p)
@@ -426,7 +448,7 @@ def _save_checkpoint(out: Path, cand: Candidate, history: list, step: int, finge
     arrays = {f"p{i}": np.asarray(x) for i, x in enumerate(p_leaves)}
     arrays |= {f"s{i}": np.asarray(x) for i, x in enumerate(s_leaves)}
     meta = {"fingerprint": fingerprint, "template": cand.name, "step": step, "history": history,
-            "n_p": len(p_leaves), "n_s": len(s_leaves)}
+            "phase": phase, "n_p": len(p_leaves), "n_s": len(s_leaves)}
     buf = io.BytesIO()
     np.savez(buf, meta=np.frombuffer(json.dumps(meta).encode(), np.uint8), **arrays)
     atomic_write_bytes(out / CHECKPOINT, buf.getvalue())

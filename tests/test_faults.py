@@ -1,0 +1,121 @@
+"""Faults (issue 5): a fit stopped by SIGTERM or SIGINT at random moments leaves a loadable
+checkpoint and a valid style.json, and --resume reaches the quality of an uninterrupted fit; a
+crash in the middle of writing never leaves a truncated file."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from diffhair.errors import DiffhairError
+from diffhair.io import atomic_write_bytes
+from diffhair.style import load_style
+
+DRAWING = Path(__file__).resolve().parents[1] / "docs" / "drawings" / "bob.png"
+FIT = ["fit", str(DRAWING), "--template", "bob", "--steps", "40", "--size", "96", "--head-box", "151,145,361,355"]
+
+
+def _fit(out: Path, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "diffhair.cli", *FIT, "--out", str(out), *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _report(out: Path) -> dict:
+    return json.loads((out / "report.json").read_text())
+
+
+@pytest.mark.slow
+def test_fits_stopped_at_random_moments_resume_to_the_same_quality(tmp_path):
+    # Twice uninterrupted: the first fills the compile cache, the second is timed (and shows the
+    # fit is deterministic, so "the same quality" can be asked tightly).
+    for run in ("whole", "again"):
+        start = time.perf_counter()
+        proc = _fit(tmp_path / run)
+        _, err = proc.communicate(timeout=900)
+        took = time.perf_counter() - start
+        assert proc.returncode == 0, err
+    want = _report(tmp_path / "whole")
+    assert _report(tmp_path / "again")["hair_iou"] == want["hair_iou"]
+
+    rng = np.random.default_rng(5)
+    moments = [(signal.SIGTERM, rng.uniform(0.1, 0.95)), (signal.SIGINT, rng.uniform(0.1, 0.95)),
+               (signal.SIGTERM, rng.uniform(0.1, 0.95))]
+    resumed = []
+    for k, (sig, fraction) in enumerate(moments):
+        out = tmp_path / f"cut{k}"
+        proc = _fit(out)
+        time.sleep(fraction * took)
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=900)
+        case = f"{sig.name} at {fraction:.2f} of {took:.0f} s: rc {proc.returncode}, {err.strip()[-300:]}"
+        assert "Traceback" not in err, case
+        if proc.returncode == 0:  # it finished first
+            continue
+        assert proc.returncode in (130, -sig), case  # -sig: the signal came before diffhair set its handler
+        if not (out / "checkpoint.npz").exists():
+            # Stopped before fitting began: nothing written, nothing half written.
+            assert not out.exists() or not any(p for p in out.iterdir() if not p.name.startswith(".")), case
+            continue
+        load_style(out / "style.json")  # a valid style of the progress so far
+        with np.load(out / "checkpoint.npz", allow_pickle=False) as z:
+            meta = json.loads(bytes(z["meta"]).decode())
+        assert 0 <= meta["step"] <= 40 and len(meta["history"]) == meta["step"], case
+        proc = _fit(out, "--resume")
+        _, err = proc.communicate(timeout=900)
+        assert proc.returncode == 0, err
+        got = _report(out)
+        assert got["steps"] == want["steps"] == 40, case
+        assert abs(got["hair_iou"] - want["hair_iou"]) < 0.01, (case, got["hair_iou"], want["hair_iou"])
+        assert abs(got["silhouette_chamfer_px"] - want["silhouette_chamfer_px"]) < 0.5, case
+        resumed.append((case, meta["step"]))
+    print(f"uninterrupted {took:.0f} s; resumed: {resumed}")
+    assert len(resumed) >= 2, resumed  # the moments are drawn so that most stops land mid-fit
+
+
+def test_an_error_in_the_middle_of_writing_leaves_the_old_file(tmp_path, monkeypatch):
+    target = tmp_path / "style.json"
+    target.write_bytes(b"the previous version")
+    real = os.fsync
+
+    def crash(fd):
+        raise OSError(5, "Input/output error")
+
+    monkeypatch.setattr(os, "fsync", crash)
+    with pytest.raises(DiffhairError, match="Input/output error"):
+        atomic_write_bytes(target, b"x" * 1_000_000)
+    monkeypatch.setattr(os, "fsync", real)
+    assert target.read_bytes() == b"the previous version"
+    assert [p.name for p in tmp_path.iterdir()] == ["style.json"]  # no temporary file left
+
+
+WRITER = """
+import sys, time
+from pathlib import Path
+import diffhair.io as dio
+real = dio.os.fsync
+def slow(fd):  # the data is in the temporary file; the rename has not happened
+    print("writing", flush=True)
+    time.sleep(60)
+dio.os.fsync = slow
+dio.atomic_write_bytes(Path(sys.argv[1]), b"new " * 4_000_000)
+"""
+
+
+def test_a_process_killed_in_the_middle_of_writing_leaves_the_old_file(tmp_path):
+    target = tmp_path / "render.png"
+    target.write_bytes(b"the previous version")
+    proc = subprocess.Popen([sys.executable, "-c", WRITER, str(target)], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "writing"
+    proc.kill()  # SIGKILL: no handler, no cleanup
+    proc.wait(timeout=60)
+    proc.stdout.close()
+    assert target.read_bytes() == b"the previous version"
+    # What a kill leaves is a hidden temporary file, never a truncated output.
+    leftovers = [p.name for p in tmp_path.iterdir() if p.name != "render.png"]
+    assert all(name.startswith(".render.png.") and name.endswith(".tmp") for name in leftovers), leftovers
