@@ -38,7 +38,7 @@ from . import losses, report
 from .metrics import score
 from .optimise import TERMS, WEIGHTS, AdamStage, Problem, refine_shading, schedule
 from .params import FitParams
-from .target import Target, load_drawing, prepare_target
+from .target import ANALYSIS_SIDE, Target, drawing_size, load_drawing, prepare_target
 
 CHECKPOINT = "checkpoint.npz"
 #: Adam steps each template gets in ``--template auto`` before the best is kept.
@@ -206,14 +206,21 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
     out = Path(out)
     _check_out(out)
     drawing = Path(drawing)
-    rgb = load_drawing(drawing)
+    full = drawing_size(drawing)
+    rgb = load_drawing(drawing, ANALYSIS_SIDE)
+    scale = rgb.shape[1] / full[0]
+    head_box = options.head_box
+    if scale < 1.0:
+        log(f"{drawing}: {full[0]}x{full[1]} is over {ANALYSIS_SIDE} px a side; fitting it, and writing the "
+            f"outputs, at {rgb.shape[1]}x{rgb.shape[0]}")
+        head_box = None if head_box is None else tuple(v * scale for v in head_box)
     if options.steps < 1 or options.steps > 100_000:
         raise DiffhairError(f"--steps {options.steps}: expected 1 to 100000")
     if not 32 <= options.size <= 2048:
         raise DiffhairError(f"--size {options.size}: expected 32 to 2048 working pixels")
     if options.template != "auto" and options.template not in TEMPLATES:
         raise DiffhairError(f"--template {options.template}: expected auto or one of {', '.join(TEMPLATES)}")
-    target = prepare_target(rgb, options.mode, options.head_box, options.size, name=str(drawing))
+    target = prepare_target(rgb, options.mode, head_box, options.size, name=str(drawing))
     clock = _Clock(t_start)
     clock.lap("prepare")
     fingerprint = options.fingerprint(drawing.read_bytes())
@@ -301,7 +308,7 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
             shading, refine = refine_shading(cand.layout, hair, shading, cand.camera, cand.problem.maps)
         clock.lap("refine")
         style = to_style(cand.style, cand.layout, hair, shading)
-        result = _finish(out, target, cand, style, hair, shading, history, refine, options, clock, config)
+        result = _finish(out, target, cand, style, hair, shading, history, refine, options, clock, config, full)
     except KeyboardInterrupt:
         raise FitInterrupted(out) from None
     log(f"fitted {cand.name} in {result.report['seconds']:.1f} s: hair IoU {result.report['hair_iou']:.3f}, "
@@ -359,7 +366,7 @@ def _scaled(config: RenderConfig, w: int, h: int) -> RenderConfig:
 
 
 def _finish(out: Path, target: Target, cand: Candidate, style: Style, hair, shading, history, refine,
-            options: FitOptions, clock: "_Clock", config: RenderConfig) -> FitResult:
+            options: FitOptions, clock: "_Clock", config: RenderConfig, source_size) -> FitResult:
     """Render at the drawing's size, score, and write every output."""
     w, h = target.size
     camera = head_camera(w, h, head_center=style.head_center, head_radius=style.head_radius,
@@ -380,7 +387,8 @@ def _finish(out: Path, target: Target, cand: Candidate, style: Style, hair, shad
         "steps": len(history),
         "template": cand.name,
         "mode": target.mode,
-        "drawing_size": [w, h],
+        "drawing_size": list(source_size),
+        "output_size": [w, h],  # the drawing's, or smaller for drawings over ANALYSIS_SIDE (docs/limits.md)
         "working_size": list(target.work_size),
         "head_box": list(target.head_box),
         "palette": {k: [list(map(float, c)) for c in v] for k, v in target.palette.items()

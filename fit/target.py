@@ -28,16 +28,29 @@ from diffhair.errors import DiffhairError
 
 #: Largest drawing side accepted (SPEC 6); larger drawings are refused, not silently shrunk.
 MAX_SIDE = 8192
+#: Largest side a fit works and writes its outputs at: larger drawings are downscaled to it (and
+#: the fit says so), which bounds a fit's memory (docs/limits.md).
+ANALYSIS_SIDE = 2048
 FORMATS = {"PNG", "JPEG", "WEBP"}
 BACKGROUND, SKIN, HAIR, HIGHLIGHT, LINE = range(5)
 #: Gaussian pyramid levels the coarse-to-fine fit walks through (0 = full working resolution).
 LEVELS = 3
 
 
-def load_drawing(path: str | Path) -> np.ndarray:
-    """The drawing as float RGB in [0, 1], transparency composited over white."""
+def load_drawing(path: str | Path, max_side: int | None = None) -> np.ndarray:
+    """The drawing as float RGB in [0, 1], transparency composited over white; with
+    ``max_side``, downscaled (box filter, before conversion to floats) so that no side is longer."""
     with _checked_image(path) as img:
         img.load()
+        w, h = img.size
+        if max_side is not None and max(w, h) > max_side:
+            k = max_side / max(w, h)
+            size = (max(1, round(w * k)), max(1, round(h * k)))
+            if img.mode in ("I;16", "I;16B", "I;16L", "I"):
+                img = img.convert("I")
+            elif img.mode not in ("F", "RGB", "RGBA", "L", "LA"):
+                img = img.convert("RGBA")
+            img = img.resize(size, Image.Resampling.BOX)
         return _to_rgb(img)
 
 

@@ -317,3 +317,47 @@ def test_a_full_disk_leaves_no_half_written_file(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(os, "fsync", real_fsync)
     assert out.read_bytes() == b"the previous picture"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.json", "x.png"]
+
+
+# ----------------------------------------------------------------------------- limits (docs/limits.md)
+
+
+def test_drawings_over_the_analysis_side_are_downscaled_and_said_so(tmp_path, monkeypatch):
+    import diffhair.fit.run as fit_run
+    from diffhair.fit import FitOptions, fit
+
+    rgb = load_drawing(DRAWINGS / "bob.png", max_side=128)
+    assert rgb.shape == (128, 128, 3)
+    full = load_drawing(DRAWINGS / "bob.png")
+    box = full.reshape(128, 4, 128, 4, 3).mean(axis=(1, 3))  # the box filter, by hand
+    assert np.abs(rgb - box).max() < 2.5 / 255
+
+    monkeypatch.setattr(fit_run, "ANALYSIS_SIDE", 256)
+    lines = []
+    result = fit(DRAWINGS / "bob.png", tmp_path, FitOptions(head_box=BOB_BOX, template="bob", steps=2, size=64),
+                 progress=False, log=lines.append)
+    assert any("512x512 is over 256 px a side" in line and "at 256x256" in line for line in lines), lines
+    assert result.report["drawing_size"] == [512, 512] and result.report["output_size"] == [256, 256]
+    with Image.open(tmp_path / "render.png") as im:
+        assert im.size == (256, 256)
+    assert result.report["hair_iou"] > 0.5  # the head box was scaled with the drawing
+
+
+def test_the_jax_renderer_refuses_sizes_past_its_memory_limit():
+    from diffhair.model import build
+    from diffhair.render import Renderer
+
+    layout, _, _ = build(template("bob"))
+    with pytest.raises(DiffhairError, match="pixel limit"):
+        Renderer(layout, 4097, 4096)
+
+
+def test_render_past_a_backends_limit_is_one_line(tmp_path, capsys):
+    style = tmp_path / "s.json"
+    save_style(template("bob"), style)
+    for backend, needle in (("jax", "pixel limit"), ("gl", "GiB of render targets")):
+        assert main(["render", str(style), "--out", str(tmp_path / "x.png"), "--size", "8192",
+                     "--backend", backend]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and needle in err[0], err
+    assert not (tmp_path / "x.png").exists()

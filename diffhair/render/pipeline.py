@@ -24,6 +24,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from ..camera import Camera
+from ..errors import DiffhairError
 from ..model import HairLayout, HairParams, ShadingParams, particles, root_fade, simplex_vertices
 from ..order import draw_order
 from .highlight import link_groups, specular_groups, strip_segments, zigzag_alpha
@@ -222,6 +223,11 @@ def _larger(a: RenderConfig, b: RenderConfig) -> RenderConfig:
     return replace(a, **sizes)
 
 
+#: Largest image the JAX renderer makes (docs/limits.md: 4096 x 4096 peaked at 4.1 GB), and
+#: what a pixel costs it, about, at large sizes.
+MAX_PIXELS = 4096 * 4096
+BYTES_PER_PIXEL = 250
+
 # Module-level jits: every Renderer of the same sizes reuses one compile.
 _render_jit = jax.jit(render_layers, static_argnums=1)
 _particles_jit = jax.jit(particles)
@@ -236,6 +242,10 @@ class Renderer:
 
     def __init__(self, layout: HairLayout, width: int, height: int, *, config: RenderConfig | None = None,
                  link: bool = True, grow: bool | None = None):
+        if width * height > MAX_PIXELS:
+            raise DiffhairError(f"JAX renderer: {width}x{height} is over its {MAX_PIXELS:,} pixel limit (about "
+                                f"{MAX_PIXELS * BYTES_PER_PIXEL / 2**30:.0f} GiB at that size); render smaller, or "
+                                f"with --backend gl")
         self.layout = layout
         self.config = config or RenderConfig(width, height, link=link)
         self._planned = config is not None
