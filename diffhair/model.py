@@ -234,28 +234,66 @@ def simplex_vertices(n: int = ID_CHANNELS + 1) -> np.ndarray:
     return v / np.linalg.norm(v, axis=1, keepdims=True)
 
 
-def assign_identities(points: np.ndarray, widths: np.ndarray, left, right) -> np.ndarray:
+#: Point pairs past which strand closeness is taken from each point's nearest neighbours only,
+#: and the samples of a strand it looks at (a template strand has 25).
+MAX_CLOSE_PAIRS = 5_000_000
+CLOSENESS_SAMPLES = 32
+
+
+def strand_closeness(points: list[np.ndarray], widths: np.ndarray):
+    """Sparse (s, s) closeness of strands: 1 - d / (2 (w_i + w_j)) where the closest approach d of
+    their polylines' samples is under 2 (w_i + w_j), else 0. Point pairs come from a k-d tree
+    within the largest such reach (exactly what comparing every pair of strands gives); a model
+    so crowded that they pass ``MAX_CLOSE_PAIRS`` takes each point's 32 nearest instead, and a
+    strand of more than ``CLOSENESS_SAMPLES`` samples is looked at through that many."""
+    from scipy import sparse
+    from scipy.spatial import cKDTree
+
+    s = len(points)
+    widths = np.asarray(widths, np.float64)
+    points = [p if len(p) <= CLOSENESS_SAMPLES else p[np.linspace(0, len(p) - 1, CLOSENESS_SAMPLES).round().astype(int)]
+              for p in points]
+    owner = np.repeat(np.arange(s), [len(p) for p in points])
+    pts = np.concatenate(points)
+    tree = cKDTree(pts)
+    reach = 4.0 * widths.max()
+    if tree.count_neighbors(tree, reach) <= 2 * MAX_CLOSE_PAIRS + len(pts):
+        pairs = tree.query_pairs(reach, output_type="ndarray")
+    else:
+        _, nearest = tree.query(pts, k=min(33, len(pts)))
+        pairs = np.stack([np.repeat(np.arange(len(pts)), nearest.shape[1]), nearest.ravel()], axis=1)
+    i, j = owner[pairs[:, 0]], owner[pairs[:, 1]]
+    keep = i != j
+    d = np.linalg.norm(pts[pairs[keep, 0]] - pts[pairs[keep, 1]], axis=1)
+    lo, hi = np.minimum(i[keep], j[keep]), np.maximum(i[keep], j[keep])
+    key, inverse = np.unique(lo * s + hi, return_inverse=True)
+    closest = np.full(len(key), np.inf)
+    np.minimum.at(closest, inverse, d)
+    a, b = key // s, key % s
+    c = np.maximum(0.0, 1.0 - closest / (2.0 * (widths[a] + widths[b])))
+    m = sparse.coo_matrix((np.concatenate([c, c]), (np.concatenate([a, b]), np.concatenate([b, a]))), shape=(s, s))
+    return m.tocsr()
+
+
+def assign_identities(points: list[np.ndarray], widths: np.ndarray, left, right) -> np.ndarray:
     """Greedy colouring of strands that touch in 3D (or are neighbours) with the simplex's
     vertices, so strands that can meet on screen get different reference colours."""
     s = len(points)
     verts = simplex_vertices()
-    # Strand-to-strand closeness: the closest approach of their control polylines' samples.
-    closeness = np.zeros((s, s))
-    for i in range(s):
-        for j in range(i + 1, s):
-            d = np.linalg.norm(points[i][:, None] - points[j][None], axis=-1).min()
-            reach = widths[i] + widths[j]
-            closeness[i, j] = closeness[j, i] = max(0.0, 1.0 - d / (2.0 * reach))
+    closeness = strand_closeness(points, widths).tolil()
     for i in range(s):
         for j in (left[i], right[i]):
             if j >= 0:
                 closeness[i, j] = closeness[j, i] = max(closeness[i, j], 1.0)
+    closeness = closeness.tocsr()
+    closeness.eliminate_zeros()
     colour = np.full(s, -1)
-    for i in np.argsort(-closeness.sum(1), kind="stable"):
+    total = np.asarray(closeness.sum(axis=1)).ravel()
+    for i in np.argsort(-total, kind="stable"):
+        row = slice(closeness.indptr[i], closeness.indptr[i + 1])
         cost = np.zeros(len(verts))
-        for j in np.nonzero(closeness[i] > 0)[0]:
-            if colour[j] >= 0:
-                cost[colour[j]] += closeness[i, j]
+        taken = colour[closeness.indices[row]]
+        np.add.at(cost, taken[taken >= 0], closeness.data[row][taken >= 0])
         cost += 1e-3 * np.arange(len(verts))  # stable tie-break
         colour[i] = int(np.argmin(cost))
     return verts[colour]

@@ -77,19 +77,23 @@ def settle(points: np.ndarray, counts: np.ndarray, center, radius: float, *, mar
     center = np.asarray(center, dtype=np.float64)
     rest = np.linalg.norm(np.diff(p, axis=1), axis=-1)
     grow = np.full(len(p), margin)
+    counts = np.asarray(counts)
+    # Only strands still inside move, so only their splines are looked at again.
+    active = np.arange(len(p))
     for _ in range(iterations):
-        curve, _ = dense_curve(p, counts, xp=np)
+        curve, _ = dense_curve(p[active], counts[active], xp=np)
         dist = np.linalg.norm(np.asarray(curve) - center, axis=-1)
         # The root's own neighbourhood may sit on the scalp; only later samples must clear it.
         inside = (dist[:, 2:] < radius * (1.0 - 1e-4)).any(axis=1)
         if not inside.any():
             break
-        grow[inside] *= 1.5
-        q = p[inside]
+        active = active[inside]
+        grow[active] *= 1.5
+        q = p[active]
         for _ in range(4):
-            q = push_out(q, center, radius * (1.0 + grow[inside]))
-            q = keep_lengths(q, rest[inside])
-        p[inside] = q
+            q = push_out(q, center, radius * (1.0 + grow[active]))
+            q = keep_lengths(q, rest[active])
+        p[active] = q
     return p
 
 

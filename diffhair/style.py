@@ -24,7 +24,7 @@ FORMAT = "diffhair-style"
 VERSION = 1
 
 #: Limits that keep a hostile file from eating memory or time.
-MAX_FILE_BYTES = 64 * 1024 * 1024
+MAX_FILE_BYTES = 256 * 1024 * 1024
 MAX_STRANDS = 4096
 MAX_POINTS_PER_STRAND = 256
 MAX_PARTICLES = 200_000
@@ -126,7 +126,15 @@ def save_style(style: Style, path: str | os.PathLike) -> None:
     """Write atomically: a temporary file in the same folder, then a rename."""
     from .io import atomic_write_bytes
 
-    text = json.dumps(style_to_dict(style), indent=1, allow_nan=False)
+    # Readable structure, but one strand a line: the largest style stays well inside the limit.
+    parts = []
+    for key, value in style_to_dict(style).items():
+        if key == "strands":
+            rows = ",\n".join("  " + json.dumps(st, separators=(",", ":"), allow_nan=False) for st in value)
+            parts.append(f' "strands": [\n{rows}\n ]')
+        else:
+            parts.append(f" {json.dumps(key)}: " + json.dumps(value, indent=1, allow_nan=False).replace("\n", "\n "))
+    text = "{\n" + ",\n".join(parts) + "\n}"
     atomic_write_bytes(Path(path), (text + "\n").encode("utf-8"))
 
 

@@ -31,3 +31,33 @@ def reference_composite(x, y, r, z, o, features, order, width, height, body_dept
     init = (jnp.zeros((height, width, features.shape[1]), features.dtype), jnp.zeros((height, width), features.dtype))
     (color, cover), _ = jax.lax.scan(paint, init, order)
     return color, cover
+
+
+def reference_identities(points, widths, left, right):
+    """The strand colouring compared strand pair by strand pair (what diffhair.model's k-d tree
+    version must equal)."""
+    import numpy as np
+
+    from diffhair.model import simplex_vertices
+
+    s = len(points)
+    verts = simplex_vertices()
+    closeness = np.zeros((s, s))
+    for i in range(s):
+        for j in range(i + 1, s):
+            d = np.linalg.norm(points[i][:, None] - points[j][None], axis=-1).min()
+            reach = widths[i] + widths[j]
+            closeness[i, j] = closeness[j, i] = max(0.0, 1.0 - d / (2.0 * reach))
+    for i in range(s):
+        for j in (left[i], right[i]):
+            if j >= 0:
+                closeness[i, j] = closeness[j, i] = max(closeness[i, j], 1.0)
+    colour = np.full(s, -1)
+    for i in np.argsort(-closeness.sum(1), kind="stable"):
+        cost = np.zeros(len(verts))
+        for j in np.nonzero(closeness[i] > 0)[0]:
+            if colour[j] >= 0:
+                cost[colour[j]] += closeness[i, j]
+        cost += 1e-3 * np.arange(len(verts))
+        colour[i] = int(np.argmin(cost))
+    return verts[colour]

@@ -132,3 +132,23 @@ def test_build_settles_strands_that_enter_the_head_and_leaves_others_alone():
     np.testing.assert_allclose(pts[1], outside, atol=1e-6)
     raw, _ = dense_curve(np.stack([through, through]), np.array([4, 4]), xp=np)
     assert np.linalg.norm(raw[0], axis=-1).min() < 0.9  # it really went through the head
+
+
+def test_strand_identities_equal_the_pair_by_pair_reference():
+    """The k-d tree closeness gives the same colouring as comparing every pair of strands, on
+    every template and on a crowded random model."""
+    from diffhair.model import _dense_points, assign_identities, find_neighbours
+    from .reference import reference_identities
+
+    rng = np.random.default_rng(3)
+    styles = [template(n) for n in TEMPLATES]
+    base = template("long")
+    styles.append(base.replace(strands=[Strand(np.asarray(s.points) + rng.normal(0, 0.02, 3), s.width, s.level)
+                                        for s in base.strands * 3]))
+    for style in styles:
+        dense = _dense_points(style)
+        widths = np.array([s.width for s in style.strands])
+        roots = np.array([np.asarray(s.points)[0] for s in style.strands])
+        left, right = find_neighbours(roots, np.asarray(style.head_center))
+        np.testing.assert_array_equal(assign_identities(dense, widths, left, right),
+                                      reference_identities(dense, widths, left, right))
