@@ -24,7 +24,7 @@ FORMAT = "diffhair-style"
 VERSION = 1
 
 #: Limits that keep a hostile file from eating memory or time.
-MAX_FILE_BYTES = 256 * 1024 * 1024
+MAX_FILE_BYTES = 128 * 1024 * 1024
 MAX_STRANDS = 4096
 MAX_POINTS_PER_STRAND = 256
 MAX_PARTICLES = 200_000

@@ -361,3 +361,22 @@ def test_render_past_a_backends_limit_is_one_line(tmp_path, capsys):
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and needle in err[0], err
     assert not (tmp_path / "x.png").exists()
+
+
+def test_the_largest_style_accepted_saves_and_loads_back(tmp_path):
+    from diffhair.style import MAX_FILE_BYTES, MAX_PARTICLES, MAX_POINTS_PER_STRAND, MAX_STRANDS, Strand
+
+    rng = np.random.default_rng(0)
+    base = template("long")
+    t = np.linspace(0.0, 1.0, MAX_POINTS_PER_STRAND)[:, None]
+    strands = []
+    for i in range(MAX_STRANDS):
+        a, b = (np.asarray(base.strands[i % len(base.strands)].points)[k] for k in (0, -1))
+        strands.append(Strand(a + t * (b - a) + rng.normal(0.0, 1e-3, (MAX_POINTS_PER_STRAND, 3)), 0.05, 1))
+    style = base.replace(strands=strands, particles=MAX_PARTICLES)
+    path = tmp_path / "max.json"
+    save_style(style, path)
+    assert path.stat().st_size < MAX_FILE_BYTES
+    back = load_style(path)
+    assert len(back.strands) == MAX_STRANDS
+    np.testing.assert_array_equal(back.strands[-1].points, strands[-1].points)
