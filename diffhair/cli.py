@@ -124,6 +124,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("diffhair: interrupted", file=sys.stderr)
         return 130
+    except MemoryError:  # past what docs/limits.md measured: still one line, not a traceback
+        print(f"diffhair: error: out of memory running {args.command} (see docs/limits.md)", file=sys.stderr)
+        return 2
     finally:
         signal.signal(signal.SIGTERM, previous)
 

@@ -380,3 +380,18 @@ def test_the_largest_style_accepted_saves_and_loads_back(tmp_path):
     back = load_style(path)
     assert len(back.strands) == MAX_STRANDS
     np.testing.assert_array_equal(back.strands[-1].points, strands[-1].points)
+
+
+def test_running_out_of_memory_is_one_line(tmp_path, monkeypatch, capsys):
+    import diffhair.export
+
+    style = tmp_path / "s.json"
+    save_style(template("bob"), style)
+
+    def exhausted(*args, **kwargs):
+        raise MemoryError
+
+    monkeypatch.setattr(diffhair.export, "build", exhausted)
+    assert main(["export", str(style), "--out", str(tmp_path / "x.glb")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["diffhair: error: out of memory running export (see docs/limits.md)"]
