@@ -85,13 +85,16 @@ def test_bad_images_raise_diffhair_errors_from_the_api(tmp_path):
         assert isinstance(e.value, ValueError) and str(path) in str(e.value) and "\n" not in str(e.value), name
 
 
-@pytest.mark.parametrize("head_box", [None, "151,145,361,355"])
-def test_bad_images_through_fit_are_one_line_and_write_nothing(tmp_path, head_box):
+def test_bad_images_through_fit_are_one_line_and_write_nothing(tmp_path, capsys):
     for name, (path, needle) in _bad_images(tmp_path).items():
-        out = tmp_path / f"out-{name}"
-        code, err = _cli("fit", path, "--out", out, *(["--head-box", head_box] if head_box else []))
-        _one_line_exit_2(code, err, needle)
-        assert not out.exists() or not any(out.iterdir()), name
+        for box in ([], ["--head-box", "151,145,361,355"]):  # the box makes fit read the header first
+            out = tmp_path / f"out-{name}"
+            code = main(["fit", str(path), "--out", str(out), *box])
+            _one_line_exit_2(code, capsys.readouterr().err.strip().splitlines(), needle)
+            assert not out.exists() or not any(out.iterdir()), name
+    # The console script itself, once: the same line on stderr, no traceback.
+    path, needle = _bad_images(tmp_path)["bomb.png"]
+    _one_line_exit_2(*_cli("fit", path, "--out", tmp_path / "o"), needle)
 
 
 def _rows(a: np.ndarray) -> bytes:
@@ -261,11 +264,14 @@ def test_partly_coincident_points_are_accepted_and_render_without_nan():
 # ----------------------------------------------------------------------------- arguments and outputs
 
 
-def test_a_head_box_outside_the_image(tmp_path):
+def test_a_head_box_outside_the_image(tmp_path, capsys):
     drawing = DRAWINGS / "bob.png"
     for box in ("400,400,900,900", "-10,0,100,100", "100,100,50,200", "0,0,4,4", "1,2,3", "a,b,c,d", "nan,0,1,1"):
-        code, err = _cli("fit", drawing, "--out", tmp_path / "o", f"--head-box={box}")
-        _one_line_exit_2(code, err, "--head-box")
+        try:
+            code = main(["fit", str(drawing), "--out", str(tmp_path / "o"), f"--head-box={box}"])
+        except SystemExit as e:  # argparse's own errors exit from inside main
+            code = e.code
+        _one_line_exit_2(code, capsys.readouterr().err.strip().splitlines(), "--head-box")
     assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())
 
 
@@ -334,7 +340,8 @@ def test_drawings_over_the_analysis_side_are_downscaled_and_said_so(tmp_path, mo
 
     monkeypatch.setattr(fit_run, "ANALYSIS_SIDE", 256)
     lines = []
-    result = fit(DRAWINGS / "bob.png", tmp_path, FitOptions(head_box=BOB_BOX, template="bob", steps=2, size=64),
+    # The options of tests/test_faults.py's fits (their compiled steps are in the shared cache).
+    result = fit(DRAWINGS / "bob.png", tmp_path, FitOptions(head_box=BOB_BOX, template="bob", steps=2, size=96),
                  progress=False, log=lines.append)
     assert any("512x512 is over 256 px a side" in line and "at 256x256" in line for line in lines), lines
     assert result.report["drawing_size"] == [512, 512] and result.report["output_size"] == [256, 256]

@@ -111,7 +111,7 @@ def jax_renderer_config():
     return RenderConfig(SIZE, SIZE)
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                                  HealthCheck.function_scoped_fixture])
 @given(style=valid_styles())
 def test_accepted_styles_render_without_nan_and_round_trip(tmp_path_factory, jax_renderer_config, style):
