@@ -108,11 +108,15 @@ def _use_compile_cache() -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    import signal
+    from .stop import stop_on_signals
 
     args = _parser().parse_args(argv)
     # SIGTERM stops like Ctrl-C, so a fit can write its checkpoint.
-    previous = signal.signal(signal.SIGTERM, signal.default_int_handler)
+    with stop_on_signals():
+        return _run(args)
+
+
+def _run(args) -> int:
     try:
         if args.command in ("fit", "demo", "render", "animate", "view"):
             _use_compile_cache()
@@ -127,8 +131,6 @@ def main(argv: list[str] | None = None) -> int:
     except MemoryError:  # past what docs/limits.md measured: still one line, not a traceback
         print(f"diffhair: error: out of memory running {args.command} (see docs/limits.md)", file=sys.stderr)
         return 2
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 def _fit(args, drawing=None, head_box=None) -> int:

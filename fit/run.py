@@ -24,6 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from diffhair import stop
 from diffhair.camera import head_camera
 from diffhair.errors import DiffhairError
 from diffhair.io import atomic_write_bytes
@@ -269,6 +270,7 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
                 h: list[dict] = []
                 for i in range(n_trial):
                     config = _step(c, schedule(i, options.steps), h, config, log)
+                    stop.check()
                 trials[c.name] = _image_loss(h[-1]) if h else 0.0
                 if len(cands) > 1:
                     bar.set_description(f"trial {c.name}")
@@ -283,6 +285,7 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
         bar.set_description(cand.name)
         for i in range(step, options.steps):
             config = _step(cand, schedule(i, options.steps), history, config, log)
+            stop.check()  # a stop Python swallowed (diffhair.stop) counts from here
             bar.update(1)
             bar.set_postfix(loss=f"{history[-1]['total']:.4f}")
             if on_step is not None:
@@ -308,6 +311,7 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
             shading, refine = refine_shading(cand.layout, hair, shading, cand.camera, cand.problem.maps)
         clock.lap("refine")
         style = to_style(cand.style, cand.layout, hair, shading)
+        stop.check()
         result = _finish(out, target, cand, style, hair, shading, history, refine, options, clock, config, full)
     except KeyboardInterrupt:
         raise FitInterrupted(out) from None

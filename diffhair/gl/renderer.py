@@ -121,7 +121,7 @@ class GLRenderer:
                                 f"(at most {MAX_BUFFER_BYTES / 2**30:.0f}); render smaller, or with --backend jax")
         self.ctx = ctx if ctx is not None else headless_context()
         limit = int(self.ctx.info.get("GL_MAX_TEXTURE_SIZE", 16384))
-        if max(self.width, self.height) > limit:
+        if max(self.width, self.height) + 2 * PAD > limit:
             raise DiffhairError(f"OpenGL: {self.width}x{self.height} is over this driver's {limit} px texture limit")
         self.max_groups = max(64, 4 * layout.n_strands)
         self.enabled = {"body": True, "diffuse": True, "highlight": True, "outline": True}
@@ -187,6 +187,7 @@ class GLRenderer:
         self._faded = (ids * np.asarray(root_fade(np.asarray(layout.t)))[:, None]).astype(np.float32)
         self.id_range = float(max(np.abs(self._faded).max(initial=0.0), 1e-6))
         self._parts_key = None
+        self._shading = None  # the last frame's (its outline and diffuse layers are drawn on read)
         self._rect = (0, 0, self.width, self.height)
         self.last_stats: dict = {}
 
@@ -350,6 +351,8 @@ class GLRenderer:
     def read(self) -> Layers:
         """The last frame's layers, as the JAX renderer names them; nothing outside the frame's
         content rectangle (the targets are not cleared there)."""
+        if self._shading is None:
+            raise ValueError("GLRenderer.read: no frame rendered yet")
         self._layer_passes(self._shading)
         x0, y0, x1, y1 = self._rect
         inside = np.zeros((self.height, self.width), bool)

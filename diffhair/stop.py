@@ -1,0 +1,49 @@
+"""Stopping on Ctrl-C or SIGTERM.
+
+The handler raises KeyboardInterrupt wherever Python is, so a long compile or a slow write stops
+at once. Where Python swallows it (raised inside a garbage-collection callback or a finaliser, it
+is only reported as "Exception ignored"), the request stays set, the report is not printed, and
+long-running work (the fit's steps) raises it again at its next :func:`check`.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+from contextlib import contextmanager
+
+_requested = False
+
+
+def _handler(signum, frame):
+    global _requested
+    _requested = True
+    raise KeyboardInterrupt
+
+
+def check() -> None:
+    """Raise KeyboardInterrupt if a stop was asked for and not yet raised where it counts."""
+    if _requested:
+        raise KeyboardInterrupt
+
+
+@contextmanager
+def stop_on_signals():
+    """SIGINT and SIGTERM stop the work inside (as KeyboardInterrupt); restored on the way out."""
+    global _requested
+    _requested = False
+    previous = {s: signal.signal(s, _handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    previous_hook = sys.unraisablehook
+
+    def hook(unraisable):
+        if not issubclass(unraisable.exc_type, KeyboardInterrupt):  # ours: kept, raised at check()
+            previous_hook(unraisable)
+
+    sys.unraisablehook = hook
+    try:
+        yield
+    finally:
+        sys.unraisablehook = previous_hook
+        for s, h in previous.items():
+            signal.signal(s, h)
+        _requested = False
