@@ -35,6 +35,9 @@ FORMATS = {"PNG", "JPEG", "WEBP"}
 BACKGROUND, SKIN, HAIR, HIGHLIGHT, LINE = range(5)
 #: Gaussian pyramid levels the coarse-to-fine fit walks through (0 = full working resolution).
 LEVELS = 3
+#: Hair regions smaller than this share of the drawing are specks (JPEG ringing beside a line,
+#: a stray blend colour), not hair: a cel drawing's hair is a few large regions.
+SPECK_SHARE = 5e-4
 
 
 def load_drawing(path: str | Path, max_side: int | None = None) -> np.ndarray:
@@ -204,6 +207,15 @@ def _fill_from_regions(values: np.ndarray, unknown: np.ndarray) -> np.ndarray:
     return values[_nearest_known(unknown)]
 
 
+def _hair_specks(labels: np.ndarray) -> np.ndarray:
+    """Pixels of hair (or highlight) regions smaller than :data:`SPECK_SHARE` of the drawing;
+    they take the class of the nearest other region."""
+    regions, n = ndimage.label((labels == HAIR) | (labels == HIGHLIGHT))
+    small = np.bincount(regions.ravel(), minlength=n + 1) < SPECK_SHARE * labels.size
+    small[0] = False
+    return small[regions]
+
+
 def _classify_color(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray, dict]:
     h, w = rgb.shape[:2]
     lab = color.rgb2lab(rgb)
@@ -254,6 +266,7 @@ def _classify_color(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray, dict]
         m = index == j
         unsure |= m & ~ndimage.binary_opening(m, morphology.disk(1))
     labels = _fill_from_regions(labels, unsure)
+    labels = _fill_from_regions(labels, _hair_specks(labels))
     # A highlight as light as the background shows as background enclosed by hair.
     if not (role == HIGHLIGHT).any():
         regions, n = ndimage.label(labels == BACKGROUND)
@@ -300,9 +313,8 @@ def _classify_lines(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray, dict]
     if probe.max() > 0:
         face = ndimage.binary_fill_holes(regions == probe.argmax()) & ~lines
         labels[face] = SKIN
-    small = np.bincount(regions.ravel(), minlength=n + 1) < 5e-4 * h * w
-    labels[small[regions] & (labels == HAIR)] = BACKGROUND
     labels = _fill_from_regions(labels, lines)
+    labels = _fill_from_regions(labels, _hair_specks(labels))
     gray = float(np.median(lum[~lines])) if (~lines).any() else 1.0
     return labels, lines, {"background": [np.full(3, gray)], "line": [np.zeros(3)], "hair": [], "skin": [],
                            "highlight": [], "flat": None}

@@ -49,10 +49,13 @@ def test_target_classes_match_the_svg_ground_truth(name):
     hair, high = _mask(DRAWINGS / f"{name}.hair.png"), _mask(DRAWINGS / f"{name}.highlight.png")
     t = prepare_target(load_drawing(DRAWINGS / file), "color", box)
     assert iou(t.hair, hair) > 0.96
+    # No specks: swept.jpg's JPEG ringing along the chin line once made hair specks there
+    # (target-to-truth chamfer 2.8 px), which the fit then grew strand tips into.
+    assert silhouette_chamfer(t.hair, hair) < 1.0
     assert iou(t.highlight, high) > 0.75
     assert len(t.palette["hair"]) >= 1 and len(t.palette["line"]) == 1
     lines = prepare_target(load_drawing(DRAWINGS / f"{name}.lines.png"), "lines", box)
-    assert iou(lines.hair, hair) > 0.97
+    assert iou(lines.hair, hair) > 0.97 and silhouette_chamfer(lines.hair, hair) < 1.0
     assert not lines.highlight.any()
     w, h = t.work_size
     assert max(w, h) == 256 and t.maps["hair"].shape == (3, h, w)
