@@ -22,10 +22,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+from scipy import ndimage
 import optimistix as optx
 
 from diffhair.camera import Camera
 from diffhair.model import HairLayout, HairParams, ShadingParams, particles
+from diffhair.order import draw_order
 from diffhair.render.pipeline import RenderConfig, Sharpness, render_layers
 from diffhair.render.shade import smoothstep01, soft_membership, specular_term
 
@@ -160,108 +162,395 @@ class ShadeVars(eqx.Module):
     weight: jax.Array
     log_shininess: jax.Array
     spec_threshold: jax.Array
+    skin_threshold: jax.Array  # the skin's last tone boundary (past it: its lightest colour)
+
+    @staticmethod
+    def of(shading: ShadingParams) -> "ShadeVars":
+        return ShadeVars(shading.light_direction, shading.hair_thresholds, shading.weight,
+                         jnp.log(shading.shininess), shading.spec_threshold, shading.skin_thresholds[-1])
 
 
-def _sample(image: jnp.ndarray, uv: jnp.ndarray) -> jnp.ndarray:
-    h, w = image.shape[:2]
-    x = jnp.clip(jnp.floor(uv[:, 0]).astype(jnp.int32), 0, w - 1)
-    y = jnp.clip(jnp.floor(uv[:, 1]).astype(jnp.int32), 0, h - 1)
-    return image[y, x]
+class ShadeData(NamedTuple):
+    """What the drawing says about the shading, per thing the camera sees (all arrays; a
+    weight is the number of working pixels an entry stands for)."""
+
+    normal: jax.Array  # (n, 3) particle normals
+    spec_normal: jax.Array  # (m, 3) specular samples' normals and tangents
+    spec_tangent: jax.Array
+    tone_target: jax.Array  # (n, k) the drawn tone is lit past tone boundary j
+    tone_px: jax.Array  # (n,)
+    high_target: jax.Array  # (m,) share of the sample's pixels that are drawn highlight
+    spec_px: jax.Array  # (m,)
+    skin_normal: jax.Array  # (q, 3) head-sphere normals where the drawing shows skin
+    skin_lit: jax.Array  # (q,) it shows the lightest skin colour there
+    ks: jax.Array
+    shininess0: jax.Array  # priors: what the image cannot tell apart stays near these
+    weight0: jax.Array
+    prior: jax.Array
+    # Where highlight strips would be drawn (the geometry is fixed): the samples' pixels and
+    # depths, which of them start a new group whatever is marked (a strand's first, or farther
+    # than the merge distance from the one before), their strands; the distance to the drawn
+    # highlight; where a strip shows (on the hair, not behind it); how many of each strand's
+    # samples lie visibly on the drawn highlight.
+    spec_uv: jax.Array  # (m, 2)
+    spec_z: jax.Array  # (m,)
+    spec_breaks: jax.Array  # (m,) bool
+    spec_strand: jax.Array  # (m,) int, -1 for padding
+    highlight_dt: jax.Array  # (h, w)
+    strip_z_max: jax.Array  # (h, w) deepest a strip point may lie and show (-inf off the hair)
+    crossing: jax.Array  # (s,)
+    max_groups: jax.Array  # the renderer's room for merged points
+    left: jax.Array  # (s,) neighbour strands (strips link a strand's points to its right one's), -1 for none
+    right: jax.Array
 
 
-def shading_residuals(v: ShadeVars, args) -> jnp.ndarray:
-    """Per visible particle and specular sample: model tone and highlight membership minus the
-    drawing's, plus priors that keep what the image cannot tell apart (K_s vs weight vs
-    shininess) near the initial values."""
-    layout, parts, shading0, tone_target, tone_seen, high_target, spec_seen, prior = args
+def _share(w):
+    return w / jnp.maximum(jnp.sum(w), 1.0)
+
+
+def _highlight_share(d: ShadeData):
+    """Sample weights relative to the drawn highlight's area (at least a tenth of all the
+    samples' pixels): dropping a small highlight then costs as much as misplacing a tone
+    boundary, where relative to every pixel it would cost next to nothing."""
+    area = jnp.maximum(jnp.sum(d.high_target * d.spec_px), 0.1 * jnp.sum(d.spec_px) + 1.0)
+    return d.spec_px / area
+
+
+def _step(x, hard: bool, softness: float):
+    return (x > 0).astype(x.dtype) if hard else smoothstep01(x / softness + 0.5)
+
+
+def shading_residuals(v: ShadeVars, d: ShadeData, hard: bool = False) -> jnp.ndarray:
+    """Per seen particle, specular sample and skin pixel: the model's tone, highlight
+    membership and skin tone minus the drawing's, weighted by the pixels each stands for; and
+    priors that keep what the image cannot tell apart (K_s vs weight vs shininess) near the
+    initial values. Memberships are smooth for the solver; ``hard`` gives the renderer's steps,
+    which decide between solutions."""
     light = v.light / jnp.sqrt(jnp.sum(v.light**2))
     thr = increasing(v.hair_thresholds)
-    ndotl = parts.normal @ light
-    lit = smoothstep01((ndotl[:, None] - thr[None, :]) / 0.1 + 0.5)  # (n, k)
-    r_tone = (lit - tone_target) * tone_seen[:, None]
-    idx = jnp.asarray(layout.spec_index)
-    spec = specular_term(parts.normal[idx], parts.tangent[idx], light, ks=shading0.ks, weight=v.weight,
+    lit = _step((d.normal @ light)[:, None] - thr[None, :], hard, 0.1)  # (n, k)
+    r_tone = (lit - d.tone_target) * jnp.sqrt(_share(d.tone_px))[:, None]
+    spec = specular_term(d.spec_normal, d.spec_tangent, light, ks=d.ks, weight=v.weight,
                          shininess=jnp.exp(v.log_shininess))
-    member = soft_membership(spec, v.spec_threshold, 0.05)
-    r_high = (member - high_target) * spec_seen
-    r_prior = jnp.stack([prior * (v.log_shininess - jnp.log(shading0.shininess)),
-                         prior * (v.weight - shading0.weight)])
-    n_t, n_h = jnp.maximum(jnp.sum(tone_seen), 1.0), jnp.maximum(jnp.sum(spec_seen), 1.0)
-    return jnp.concatenate([r_tone.ravel() / jnp.sqrt(n_t), r_high / jnp.sqrt(n_h), r_prior])
+    member = (spec > v.spec_threshold).astype(spec.dtype) if hard else soft_membership(spec, v.spec_threshold, 0.05)
+    r_high = (member - d.high_target) * jnp.sqrt(_highlight_share(d))
+    skin = _step(d.skin_normal @ light - v.skin_threshold, hard, 0.1)
+    r_skin = (skin - d.skin_lit) / jnp.sqrt(jnp.maximum(d.skin_lit.shape[0], 1.0))
+    r_prior = d.prior * jnp.stack([v.log_shininess - jnp.log(d.shininess0), v.weight - d.weight0])
+    return jnp.concatenate([r_tone.ravel(), r_high, r_skin, r_prior])
 
 
-def visible_particles(layout: HairLayout, hair: HairParams, camera: Camera) -> np.ndarray:
-    """Which particles the camera sees (host numpy): nearest in a z-buffer of the billboard
-    discs, and not behind the head sphere."""
+def _head_hits(layout: HairLayout, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
+    """Camera depth of the head sphere at every pixel (inf off the head) and its unit normal."""
+    eye = np.asarray(camera.eye, np.float64)
+    c, rad = np.asarray(layout.head_center, np.float64), float(layout.head_radius)
+    rays = np.asarray(camera.pixel_rays(), np.float64)
+    b = rays @ (eye - c)
+    disc = b * b - (np.sum((eye - c) ** 2) - rad * rad)
+    t = np.where(disc > 0, -b - np.sqrt(np.maximum(disc, 0.0)), np.inf)
+    normal = (eye + np.where(np.isfinite(t), t, 0.0)[..., None] * rays - c) / rad
+    return t * (rays @ np.asarray(camera.rotation[2], np.float64)), normal
+
+
+#: ``particle_footprints`` marks pixels where the head is in front with this.
+HEAD = -2
+
+
+def particle_footprints(layout: HairLayout, hair: HairParams, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
+    """Which particle each pixel shows (host numpy; -1 for nothing, :data:`HEAD` for the head)
+    and its camera depth (inf for nothing):
+    the billboards painted as hard discs in the renderer's drawing order (back to front), the
+    head sphere hiding what lies behind it. A particle's footprint is what the drawing can say
+    about it, which its centre pixel alone is not: billboards overlap many deep, and the one on
+    top at a pixel often has its centre several pixels away."""
     parts = _particles_jit(layout, hair)
+    pos = np.asarray(parts.position, np.float64)
     uv, z = (np.asarray(a, np.float64) for a in camera.project(parts.position))
     r = np.maximum(0.5 * np.asarray(parts.width) * np.asarray(camera.pixel_scale(jnp.asarray(z))), 0.5)
     w, h = camera.width, camera.height
-    zbuf = np.full((h, w), np.inf)
-    for i in np.argsort(z):
+    owner = np.full((h, w), -1, np.int64)
+    owner_z = np.full((h, w), np.inf)
+    order = draw_order(layout, pos, np.asarray(camera.eye, np.float64))
+    real = np.asarray(layout.size)[np.asarray(layout.strand)] > 0
+    for i in order[(z[order] > 0) & real[order]]:
         x0, x1 = max(int(uv[i, 0] - r[i]), 0), min(int(uv[i, 0] + r[i]) + 1, w)
         y0, y1 = max(int(uv[i, 1] - r[i]), 0), min(int(uv[i, 1] + r[i]) + 1, h)
-        if x0 < x1 and y0 < y1:
-            zbuf[y0:y1, x0:x1] = np.minimum(zbuf[y0:y1, x0:x1], z[i])
-    x = np.clip(uv[:, 0].astype(int), 0, w - 1)
-    y = np.clip(uv[:, 1].astype(int), 0, h - 1)
-    tol = 0.15 * float(layout.head_radius)
-    near = z <= zbuf[y, x] + tol
-    # Behind the head: the segment from the eye to the particle passes through the sphere.
-    eye = np.asarray(camera.eye, np.float64)
-    c = np.asarray(layout.head_center, np.float64)
-    pos = np.asarray(parts.position, np.float64)
-    d = pos - eye
-    t = np.clip(np.sum((c - eye) * d, axis=1) / np.maximum(np.sum(d * d, axis=1), 1e-12), 0.0, 1.0)
-    closest = np.linalg.norm(eye + t[:, None] * d - c, axis=1)
-    hidden = (closest < float(layout.head_radius) * 0.98) & (t < 0.999)
-    in_frame = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h) & (z > 0)
-    return near & ~hidden & in_frame
+        if x0 >= x1 or y0 >= y1:
+            continue
+        yy, xx = np.mgrid[y0:y1, x0:x1]
+        inside = (xx + 0.5 - uv[i, 0]) ** 2 + (yy + 0.5 - uv[i, 1]) ** 2 <= r[i] ** 2
+        owner[y0:y1, x0:x1][inside] = i
+        owner_z[y0:y1, x0:x1][inside] = z[i]
+    head_z, _ = _head_hits(layout, camera)
+    front = head_z < owner_z
+    owner[front] = HEAD
+    return owner, np.where(front, head_z, owner_z)
+
+
+def _nearest_sample(layout: HairLayout) -> np.ndarray:
+    """Each particle's nearest specular sample on its strand (an index into ``spec_index``;
+    -1 where its strand has none), whose highlight strip is drawn over it."""
+    spec, spec_strand = np.asarray(layout.spec_index), np.asarray(layout.spec_strand)
+    strand = np.asarray(layout.strand)
+    out = np.full(layout.n_particles, -1, np.int64)
+    valid = np.nonzero(spec_strand >= 0)[0]
+    bounds = np.searchsorted(spec_strand[valid], np.arange(layout.n_strands + 1))  # samples are strand-contiguous
+    for s_ in np.unique(spec_strand[valid]):
+        mine = valid[bounds[s_]:bounds[s_ + 1]]
+        parts_of = np.nonzero(strand == s_)[0]
+        out[parts_of] = mine[np.abs(parts_of[:, None] - spec[mine][None, :]).argmin(axis=1)]
+    return out
+
+
+def shading_data(layout: HairLayout, hair: HairParams, shading: ShadingParams, camera: Camera,
+                 maps: dict, max_groups: int | None = None) -> ShadeData:
+    """What the drawing says about each particle, specular sample and skin pixel, from the pixels
+    each shows (:func:`particle_footprints`); with ``max_groups``, highlights of more merged
+    points than that are ruled out."""
+    owner, owner_z = particle_footprints(layout, hair, camera)
+    n, m = layout.n_particles, len(layout.spec_index)
+    shown = owner >= 0
+    who = owner[shown]
+    # Tones: each particle's mean drawn cel colour, as "lit past boundary j" of the style's tones.
+    on_tone = np.asarray(maps["tone_mask"])[shown] > 0.5
+    tone_px = np.bincount(who[on_tone], minlength=n).astype(np.float64)
+    drawn = np.asarray(maps["tone"])[shown][on_tone]
+    tone = np.stack([np.bincount(who[on_tone], weights=drawn[:, c], minlength=n) for c in range(3)], axis=1)
+    tone /= np.maximum(tone_px, 1.0)[:, None]
+    colors = np.asarray(shading.hair_colors, np.float64)
+    nearest = np.argmin(np.sum((tone[:, None, :] - colors[None]) ** 2, axis=-1), axis=1)
+    tone_target = (nearest[:, None] > np.arange(colors.shape[0] - 1)[None, :]).astype(np.float64)
+    # Highlight: the share of drawn highlight among the pixels of each sample's particles.
+    to_sample = _nearest_sample(layout)[who]
+    has = to_sample >= 0
+    spec_px = np.bincount(to_sample[has], minlength=m).astype(np.float64)
+    high = np.asarray(maps["highlight"][0])[shown][has]
+    high_target = np.bincount(to_sample[has], weights=high, minlength=m) / np.maximum(spec_px, 1.0)
+    spec_px *= np.asarray(layout.spec_strand) >= 0
+    # Skin: head pixels in front of all hair where the drawing shows skin.
+    _, head_normal = _head_hits(layout, camera)
+    on_skin = (owner == HEAD) & (np.asarray(maps["skin_mask"]) > 0.5)
+    parts = _particles_jit(layout, hair)
+    idx = jnp.asarray(layout.spec_index)
+    f = parts.normal.dtype
+    spec_strand = np.asarray(layout.spec_strand)
+    pos = np.asarray(parts.position, np.float64)[np.asarray(layout.spec_index)]
+    uv, z = (np.asarray(a, np.float64) for a in camera.project(jnp.asarray(pos, f)))
+    step = np.linalg.norm(pos - np.roll(pos, 1, axis=0), axis=-1)
+    breaks = np.concatenate([[True], spec_strand[1:] != spec_strand[:-1]]) | (step > float(shading.merge_distance))
+    drawn_high = np.asarray(maps["highlight"][0]) > 0.5
+    highlight_dt = ndimage.distance_transform_edt(~drawn_high) if drawn_high.any() else np.full(owner.shape, 1e3)
+    x, y = _pixel(uv, owner.shape)
+    hair_z = np.where(shown, owner_z, -np.inf)  # strips are drawn on hair only, and not behind it
+    seen = z <= hair_z[y, x] + STRIP_DEPTH_TOLERANCE * float(layout.head_radius)
+    near = (highlight_dt[y, x] <= STRIP_NEAR_PX) & (spec_strand >= 0) & seen
+    crossing = np.bincount(spec_strand[near], minlength=layout.n_strands).astype(np.float64)
+    return ShadeData(
+        parts.normal, parts.normal[idx], parts.tangent[idx], jnp.asarray(tone_target, f), jnp.asarray(tone_px, f),
+        jnp.asarray(high_target, f), jnp.asarray(spec_px, f), jnp.asarray(head_normal[on_skin], f),
+        jnp.asarray(np.asarray(maps["skin_lit"])[on_skin] > 0.5, f), jnp.asarray(shading.ks, f), jnp.asarray(shading.shininess, f),
+        jnp.asarray(shading.weight, f), jnp.asarray(0.05, f), jnp.asarray(uv, f), jnp.asarray(z, f),
+        jnp.asarray(breaks), jnp.asarray(spec_strand), jnp.asarray(highlight_dt, f),
+        jnp.asarray(hair_z + STRIP_DEPTH_TOLERANCE * float(layout.head_radius), f), jnp.asarray(crossing, f),
+        jnp.asarray(m if max_groups is None else max_groups), jnp.asarray(layout.left), jnp.asarray(layout.right))
+
+
+def _pixel(uv, shape):
+    h, w = shape
+    x = np.clip(np.floor(uv[:, 0]).astype(np.int64), 0, w - 1)
+    y = np.clip(np.floor(uv[:, 1]).astype(np.int64), 0, h - 1)
+    return x, y
+
+
+#: Strips show where they lie at most this deep (head radii) behind the hair in front (as in
+#: ``render_layers``).
+STRIP_DEPTH_TOLERANCE = 0.25
+#: A strip point this near the drawn highlight (working pixels) is on it.
+STRIP_NEAR_PX = 2.0
+#: Beyond this distance from the drawn highlight a strip point is as wrong as it gets.
+STRIP_FAR_PX = 16.0
+
+
+def _strip_terms(marked, d: ShadeData):
+    m = marked.shape[0]
+    marked = marked & (d.spec_strand >= 0)
+    start = marked & (d.spec_breaks | ~jnp.roll(marked, 1))
+    seg = jnp.where(marked, jnp.cumsum(start) - 1, m)
+    count = jax.ops.segment_sum(marked.astype(d.spec_uv.dtype), seg, m + 1)[:m]
+    mean = lambda a: jax.ops.segment_sum(marked[:, None] * a, seg, m + 1)[:m] / jnp.maximum(count, 1.0)[:, None]  # noqa: E731
+    uv, z = mean(d.spec_uv), mean(d.spec_z[:, None])[:, 0]
+    h, w = d.highlight_dt.shape
+    x = jnp.clip(jnp.floor(uv[:, 0]).astype(jnp.int32), 0, w - 1)
+    y = jnp.clip(jnp.floor(uv[:, 1]).astype(jnp.int32), 0, h - 1)
+    on = (count > 0) & (z <= d.strip_z_max[y, x])
+    dist = jnp.minimum(d.highlight_dt[y, x], STRIP_FAR_PX) / STRIP_FAR_PX
+    far = jnp.sum(on * dist) / jnp.maximum(jnp.sum(on), 1.0)
+    strand = jax.ops.segment_max(jnp.where(marked, d.spec_strand, -1), seg, m + 1)[:m]
+    hit = on & (d.highlight_dt[y, x] <= STRIP_NEAR_PX)
+    s = d.crossing.shape[0]
+    covered = jnp.zeros(s + 1, d.spec_uv.dtype).at[jnp.where(hit, strand, s)].max(1.0)
+    # A point with no neighbour's point to link to is drawn as a short lone mark, not a strip.
+    covered = covered[:s] * jnp.maximum(covered[jnp.where(d.left >= 0, d.left, s)],
+                                        covered[jnp.where(d.right >= 0, d.right, s)])
+    miss = jnp.sum(d.crossing * (1.0 - covered)) / jnp.maximum(jnp.sum(d.crossing), 1e-9)
+    return far, miss, jnp.sum(count > 0), jnp.sum(on)
+
+
+def strip_cost(marked, d: ShadeData):
+    """How far the highlight strips of the marked samples lie from the drawn highlight: the
+    paper merges each run of marked samples along a strand into one point and draws strips
+    between those points (``diffhair.render.highlight``), so it is the merged points that must
+    land on the drawing's highlight, not every marked sample. Two parts, each in [0, 1]: the mean
+    distance of the points on the hair from the drawn highlight (capped), and the share of the
+    drawn highlight's strands that have no point on it beside a neighbour strand's point (to
+    link a strip to). No highlight at all costs 1."""
+    far, miss, groups, on = _strip_terms(marked, d)
+    cost = jnp.where(jnp.sum(d.crossing) > 0, far + miss, on / jnp.maximum(groups, 1.0))
+    # More groups than the renderer has room for would make the fit plan again (a recompile).
+    return jnp.where(groups > d.max_groups, jnp.inf, cost)
+
+
+@jax.jit
+def touches_drawn_highlight(v: ShadeVars, d: ShadeData):
+    """Whether a strip of this shading lies on the drawn highlight (then the fit's own gradients
+    can move it; a search is only needed where none does)."""
+    light = v.light / jnp.linalg.norm(v.light)
+    marked = _spec(light, jnp.clip(v.weight, 0.0, 1.0), jnp.exp(v.log_shininess), d) > v.spec_threshold
+    return _strip_terms(marked, d)[1] < 1.0
+
+
+#: The search before Levenberg-Marquardt: light directions on a grid of elevations and
+#: azimuths (degrees) about the direction towards the camera, every one of them; weights; and
+#: thresholds (in units of K_s for the highlight, of N.L over [-1, 1] for tone boundaries).
+SEARCH_ELEVATIONS = np.linspace(-84.0, 84.0, 15)
+SEARCH_AZIMUTHS = np.linspace(-180.0, 156.0, 15)
+SEARCH_WEIGHTS = np.linspace(0.0, 1.0, 6)
+SEARCH_THRESHOLDS = np.linspace(0.02, 0.98, 25)
+
+
+def search_lights(camera: Camera, around: np.ndarray | None = None) -> np.ndarray:
+    """The search's light directions (unit vectors, world space): the whole sphere, or with
+    ``around`` (a direction) a grid of the same size a grid step either side of it."""
+    back, up, right = (np.asarray(a, np.float64) for a in (-camera.rotation[2], -camera.rotation[1], camera.rotation[0]))
+    els, azs = np.radians(SEARCH_ELEVATIONS), np.radians(SEARCH_AZIMUTHS)
+    if around is not None:
+        a = np.asarray(around, np.float64) / np.linalg.norm(around)
+        el0, az0 = np.arcsin(np.clip(a @ up, -1, 1)), np.arctan2(a @ right, a @ back)
+        els = el0 + (els - els.mean()) / (els.max() - els.min()) * 2 * (els[1] - els[0])
+        azs = az0 + (azs - azs.mean()) / (azs.max() - azs.min()) * 2 * (azs[1] - azs[0])
+    el, az = np.meshgrid(els, azs, indexing="ij")
+    d = (np.cos(el) * np.cos(az))[..., None] * back + (np.cos(el) * np.sin(az))[..., None] * right \
+        + np.sin(el)[..., None] * up
+    return d.reshape(-1, 3)
+
+
+def _tone_errors(light, d: ShadeData, thr, skin_thr):
+    """Hard errors of the hair's tone boundaries (T, k) and of the skin's (S,), for candidate
+    thresholds ``thr`` (T,) and ``skin_thr`` (S,)."""
+    lit = (d.normal @ light)[:, None, None] > thr[None, :, None]
+    err_t = jnp.sum((lit - d.tone_target[:, None, :]) ** 2 * _share(d.tone_px)[:, None, None], axis=0)
+    skin = (d.skin_normal @ light)[:, None] > skin_thr[None, :]
+    err_s = jnp.mean((skin - d.skin_lit[:, None]) ** 2, axis=0) if d.skin_lit.shape[0] else jnp.zeros_like(skin_thr)
+    return err_t, err_s
+
+
+def _spec(light, weight, shininess, d: ShadeData):
+    return specular_term(d.spec_normal, d.spec_tangent, light, ks=d.ks, weight=weight, shininess=shininess)
+
+
+@jax.jit
+def shading_cost(v: ShadeVars, d: ShadeData):
+    """What decides between shadings: the hard tone and skin errors plus :func:`strip_cost`."""
+    light = v.light / jnp.linalg.norm(v.light)
+    err_t, err_s = _tone_errors(light, d, increasing(v.hair_thresholds), v.skin_threshold[None])
+    marked = _spec(light, jnp.clip(v.weight, 0.0, 1.0), jnp.exp(v.log_shininess), d) > v.spec_threshold
+    return jnp.trace(err_t) + err_s[0] + strip_cost(marked, d)
+
+
+@jax.jit
+def _search(lights, d: ShadeData):
+    """For every light: the best tone boundaries, weight and highlight threshold and the
+    :func:`shading_cost` they give (shininess as it is): given the light each is a
+    one-dimensional choice, so a grid finds it."""
+    thr = jnp.asarray(SEARCH_THRESHOLDS, d.normal.dtype)
+    weights = jnp.asarray(SEARCH_WEIGHTS, d.normal.dtype)
+
+    def one(light):
+        err_t, err_s = _tone_errors(light, d, 2.0 * thr - 1.0, 2.0 * thr - 1.0)
+
+        def for_weight(w):
+            spec = _spec(light, w, d.shininess0, d)
+            return jax.vmap(lambda t: strip_cost(spec > t * d.ks, d))(thr)
+
+        cost = jax.vmap(for_weight)(weights)  # (W, T)
+        j = jnp.argmin(cost)
+        jw, jt = j // thr.shape[0], j % thr.shape[0]
+        return (jnp.sum(jnp.min(err_t, axis=0)) + jnp.min(err_s) + cost[jw, jt],
+                2.0 * thr[jnp.argmin(err_t, axis=0)] - 1.0, weights[jw], thr[jt] * d.ks, 2.0 * thr[jnp.argmin(err_s)] - 1.0)
+
+    return jax.lax.map(one, lights)
+
+
+def search_shading(layout: HairLayout, hair: HairParams, shading: ShadingParams, camera: Camera,
+                   maps: dict, data: ShadeData | None = None, max_groups: int | None = None,
+                   only_if_apart: bool = False) -> ShadeVars:
+    """The best light, tone boundaries, weight and thresholds for this geometry by
+    :func:`_search`: over the whole sphere of light directions, then a finer grid about the best
+    (of the same size: no second compile); the shading as it is where that is no better, or
+    (``only_if_apart``) where its highlight already touches the drawn one. Needed because a
+    highlight that does not overlap the drawn one has no gradient towards it: the fit runs it
+    before Adam (only if apart), and :func:`refine_shading` again after."""
+    d = shading_data(layout, hair, shading, camera, maps, max_groups) if data is None else data
+    now = _best_skin_threshold(ShadeVars.of(shading), d)
+    if only_if_apart and bool(touches_drawn_highlight(now, d)):
+        return now
+    lights = jnp.asarray(search_lights(camera), d.normal.dtype)
+    cost = _search(lights, d)[0]
+    lights = jnp.asarray(search_lights(camera, np.asarray(lights[int(jnp.argmin(cost))])), d.normal.dtype)
+    cost, tone_thr, w, t, skin_thr = _search(lights, d)
+    best = int(jnp.argmin(cost))
+    found = ShadeVars(lights[best], increasing(tone_thr[best]), w[best], jnp.log(shading.shininess), t[best],
+                      skin_thr[best])
+    return found if float(shading_cost(found, d)) < float(shading_cost(now, d)) else now
+
+
+@jax.jit
+def _best_skin_threshold(v: ShadeVars, d: ShadeData) -> ShadeVars:
+    """``v`` with the skin boundary that fits its light best (a one-dimensional choice)."""
+    thr = 2.0 * jnp.asarray(SEARCH_THRESHOLDS, d.normal.dtype) - 1.0
+    _, err_s = _tone_errors(v.light / jnp.linalg.norm(v.light), d, thr[:1], thr)
+    return eqx.tree_at(lambda x: x.skin_threshold, v, thr[jnp.argmin(err_s)])
 
 
 def refine_shading(layout: HairLayout, hair: HairParams, shading: ShadingParams, camera: Camera,
                    maps: dict, max_steps: int = 20) -> tuple[ShadingParams, dict]:
-    """Levenberg-Marquardt (optimistix) on :func:`shading_residuals`, for the particles the
-    camera sees, with the drawing's values where each lands."""
-    parts = _particles_jit(layout, hair)
-    uv, z = camera.project(parts.position)
-    seen = jnp.asarray(visible_particles(layout, hair, camera))
-    # The drawing's tone at each particle, as "lit past threshold k" indicators.
-    colors = shading.hair_colors
-    tone = _sample(jnp.asarray(maps["tone"]), uv)
-    nearest = jnp.argmin(jnp.sum((tone[:, None, :] - colors[None]) ** 2, axis=-1), axis=1)
-    k = shading.hair_thresholds.shape[0]
-    tone_target = (nearest[:, None] > jnp.arange(k)[None, :]).astype(uv.dtype)
-    tone_seen = (seen & (_sample(jnp.asarray(maps["tone_mask"]), uv) > 0.5)).astype(uv.dtype)
-    idx = jnp.asarray(layout.spec_index)
-    valid = jnp.asarray(layout.spec_strand) >= 0
-    high_target = _sample(jnp.asarray(maps["highlight"][0]), uv[idx])
-    spec_seen = (seen[idx] & valid).astype(uv.dtype)
-    v0 = ShadeVars(shading.light_direction, shading.hair_thresholds, shading.weight,
-                   jnp.log(shading.shininess), shading.spec_threshold)
-    args = (layout, parts, shading, tone_target, tone_seen, high_target, spec_seen, jnp.asarray(0.05, uv.dtype))
-    before = float(_cost(v0, args))
-    v, n_steps = _solve(v0, args, max_steps)
-    after = float(_cost(v, args))
-    if not np.isfinite(after) or after > before:  # keep the better of the two
-        v, after = v0, before
+    """Levenberg-Marquardt (optimistix) on :func:`shading_residuals` from the fitted shading and
+    from :func:`search_shading`'s best; of these four the one with the least
+    :func:`shading_cost` is kept (each with the skin boundary that suits its light)."""
+    d = shading_data(layout, hair, shading, camera, maps)
+    starts = {"fitted": ShadeVars.of(shading), "searched": search_shading(layout, hair, shading, camera, maps, d)}
+    candidates = []
+    for name, start in starts.items():
+        v, n_steps = _solve(start, d, max_steps)
+        for label, x, n in ((name, start, 0), (name + "+LM", v, int(n_steps))):
+            x = _best_skin_threshold(x, d)
+            candidates.append((float(shading_cost(x, d)), label, x, n))
+    before = candidates[0][0]
+    after, label, v, n_steps = min((c for c in candidates if np.isfinite(c[0])), key=lambda c: c[0])
     light = v.light / jnp.linalg.norm(v.light)
-    out = eqx.tree_at(lambda s: (s.light_direction, s.hair_thresholds, s.weight, s.shininess, s.spec_threshold),
+    skin = shading.skin_thresholds + (v.skin_threshold - shading.skin_thresholds[-1])  # gaps kept
+    out = eqx.tree_at(lambda s: (s.light_direction, s.hair_thresholds, s.weight, s.shininess, s.spec_threshold,
+                                 s.skin_thresholds),
                       shading, (light, increasing(v.hair_thresholds), jnp.clip(v.weight, 0.0, 1.0),
-                                jnp.exp(v.log_shininess), v.spec_threshold))
-    return out, {"residual_before": before, "residual_after": after, "steps": int(n_steps)}
+                                jnp.exp(v.log_shininess), v.spec_threshold, skin))
+    return out, {"cost_before": before, "cost_after": after, "kept": label, "steps": n_steps}
 
 
 _particles_jit = jax.jit(particles)
 
 
-@jax.jit
-def _cost(v, args):
-    return jnp.sum(shading_residuals(v, args) ** 2)
-
-
 @functools.partial(jax.jit, static_argnums=2)
-def _solve(v0, args, max_steps):
+def _solve(v0, d, max_steps):
     solver = optx.LevenbergMarquardt(rtol=1e-5, atol=1e-7)
-    sol = optx.least_squares(shading_residuals, solver, v0, args=args, max_steps=max_steps, throw=False)
+    sol = optx.least_squares(shading_residuals, solver, v0, args=d, max_steps=max_steps, throw=False)
     return sol.value, sol.stats["num_steps"]

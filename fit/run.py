@@ -20,6 +20,7 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -37,7 +38,7 @@ from diffhair.templates import TEMPLATES, template
 
 from . import losses, report
 from .metrics import score
-from .optimise import TERMS, WEIGHTS, AdamStage, Problem, refine_shading, schedule
+from .optimise import TERMS, WEIGHTS, AdamStage, Problem, refine_shading, schedule, search_shading
 from .params import FitParams
 from .target import ANALYSIS_SIDE, Target, drawing_size, load_drawing, prepare_target
 
@@ -228,7 +229,7 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
 
     ckpt = _load_checkpoint(out / CHECKPOINT, fingerprint) if resume else None
     if ckpt is not None and ckpt.get("phase", "main") == "trials":
-        log("resuming: the interrupted fit had not finished its template trials; trying again")
+        log("resuming: the interrupted fit had not started its main stage; starting again")
         ckpt = None
     if options.init is not None:
         names = [("init", options.init)]
@@ -256,9 +257,9 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
     bar.update(step)
     cand = cands[0]
     # From here an interruption (Ctrl-C, SIGTERM: KeyboardInterrupt) at any moment writes a
-    # checkpoint and the current style. Until the trials pick a template the checkpoint says so,
-    # and --resume runs them again.
-    phase = "trials" if ckpt is None and len(cands) > 1 else "main"
+    # checkpoint and the current style. Until the trials have picked a template and its shading
+    # has been searched the checkpoint says so, and --resume does both again.
+    phase = "trials" if ckpt is None else "main"
     try:
         if ckpt is None:
             # Brief trials of every candidate; keep the one that matches best.
@@ -277,8 +278,11 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
                 c.history = h
             cand = min(cands, key=lambda c: trials[c.name])
             history, step = cand.history, n_trial
-            phase = "main"
             clock.lap("trials")
+            if options.refine and target.mode == "color":
+                _search_shading(cand, config)
+                clock.lap("search")
+            phase = "main"
             bar.update(n_trial)
             if len(cands) > 1:
                 log("template trials: " + ", ".join(f"{n} {v:.5f}" for n, v in trials.items()) + f" -> {cand.name}")
@@ -337,6 +341,17 @@ def _step(c: Candidate, sched, history: list, config: RenderConfig, log=print) -
             "planned larger ones (one recompile)")
     history.append({"total": loss, **terms, "level": sched.level})
     return config
+
+
+def _search_shading(c: Candidate, config: RenderConfig) -> None:
+    """Where the candidate's highlight lies apart from the drawn one, start Adam from the best
+    light, tone boundaries and highlight parameters for its current geometry
+    (``optimise.search_shading``): Adam's highlight term has no gradient until they overlap."""
+    hair, shading = c.stage.hair()
+    v = search_shading(c.layout, hair, shading, c.camera, c.problem.maps, max_groups=config.max_groups,
+                       only_if_apart=True)
+    c.stage.p = eqx.tree_at(lambda p: (p.light, p.hair_thresholds, p.weight, p.spec_threshold), c.stage.p,
+                            (v.light, v.hair_thresholds, v.weight, v.spec_threshold))
 
 
 def _outside_head(c: Candidate, hair):

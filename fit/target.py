@@ -36,8 +36,12 @@ BACKGROUND, SKIN, HAIR, HIGHLIGHT, LINE = range(5)
 #: Gaussian pyramid levels the coarse-to-fine fit walks through (0 = full working resolution).
 LEVELS = 3
 #: Hair regions smaller than this share of the drawing are specks (JPEG ringing beside a line,
-#: a stray blend colour), not hair: a cel drawing's hair is a few large regions.
+#: a stray blend colour), not hair: a cel drawing's hair is a few large regions...
 SPECK_SHARE = 5e-4
+#: ... unless they are flat: in colour mode a small region is a speck only if its median colour
+#: lies farther than this (CIELAB units) from its palette colour. Strand tips cut off by the
+#: face are small but flat (median ~1); ringing is not (4 to 11 in swept.jpg).
+SPECK_BLUR = 2.5
 
 
 def load_drawing(path: str | Path, max_side: int | None = None) -> np.ndarray:
@@ -207,12 +211,16 @@ def _fill_from_regions(values: np.ndarray, unknown: np.ndarray) -> np.ndarray:
     return values[_nearest_known(unknown)]
 
 
-def _hair_specks(labels: np.ndarray) -> np.ndarray:
-    """Pixels of hair (or highlight) regions smaller than :data:`SPECK_SHARE` of the drawing;
-    they take the class of the nearest other region."""
+def _hair_specks(labels: np.ndarray, off: np.ndarray | None = None) -> np.ndarray:
+    """Pixels of hair (or highlight) regions smaller than :data:`SPECK_SHARE` of the drawing
+    (and, given ``off``, each pixel's colour distance from its palette colour, not flat); they
+    take the class of the nearest other region."""
     regions, n = ndimage.label((labels == HAIR) | (labels == HIGHLIGHT))
     small = np.bincount(regions.ravel(), minlength=n + 1) < SPECK_SHARE * labels.size
     small[0] = False
+    if off is not None and small.any():
+        which = np.nonzero(small)[0]
+        small[which] = np.asarray(ndimage.median(off, regions, which)) > SPECK_BLUR
     return small[regions]
 
 
@@ -266,7 +274,7 @@ def _classify_color(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray, dict]
         m = index == j
         unsure |= m & ~ndimage.binary_opening(m, morphology.disk(1))
     labels = _fill_from_regions(labels, unsure)
-    labels = _fill_from_regions(labels, _hair_specks(labels))
+    labels = _fill_from_regions(labels, _hair_specks(labels, np.linalg.norm(lab - centres[index], axis=-1)))
     # A highlight as light as the background shows as background enclosed by hair.
     if not (role == HIGHLIGHT).any():
         regions, n = ndimage.label(labels == BACKGROUND)
@@ -292,7 +300,10 @@ def _classify_color(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray, dict]
         "line": [rgb_of[j] for j in range(k) if role[j] == LINE],
     }
     flat = rgb_of[index]  # the drawing with every pixel at its palette colour
-    return labels, lines, palette | {"flat": _fill_from_regions(flat, unsure)}
+    skins = [j for j in range(k) if role[j] == SKIN]
+    lit = max(skins, key=lambda j: centres[j, 0]) if skins else -1
+    skin_lit = _fill_from_regions(index == lit, unsure) & (labels == SKIN)
+    return labels, lines, palette | {"flat": _fill_from_regions(flat, unsure), "skin_lit": skin_lit}
 
 
 def _classify_lines(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray, dict]:
@@ -317,7 +328,7 @@ def _classify_lines(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray, dict]
     labels = _fill_from_regions(labels, _hair_specks(labels))
     gray = float(np.median(lum[~lines])) if (~lines).any() else 1.0
     return labels, lines, {"background": [np.full(3, gray)], "line": [np.zeros(3)], "hair": [], "skin": [],
-                           "highlight": [], "flat": None}
+                           "highlight": [], "flat": None, "skin_lit": None}
 
 
 def pyramid(mask: np.ndarray, levels: int = LEVELS) -> list[np.ndarray]:
@@ -337,7 +348,8 @@ def prepare_target(rgb: np.ndarray, mode: str = "color", head_box=None, size: in
     ``hair`` (L, h, w) pyramid of the hair mask; ``highlight`` (L, h, w) likewise; ``lines`` line
     mask; ``line_dt`` distance to the nearest line pixel and ``hair_dt`` distance to the hair
     mask, in working pixels; ``tone`` (h, w, 3) the cel colour of the hair (zero elsewhere) and
-    ``tone_mask`` where it applies (hair that is not highlight).
+    ``tone_mask`` where it applies (hair that is not highlight); ``skin_mask`` where the drawing
+    shows skin and ``skin_lit`` where that skin has its lightest colour.
     """
     if mode not in ("color", "lines"):
         raise DiffhairError(f"--mode {mode}: expected color or lines")
@@ -369,9 +381,12 @@ def prepare_target(rgb: np.ndarray, mode: str = "color", head_box=None, size: in
         tone = transform.resize(palette["flat"], (wh, ww, 3), order=0, anti_aliasing=False)
         maps["tone"] = tone
         maps["tone_mask"] = shrink(labels == HAIR) > 0.99
+        maps["skin_mask"] = shrink(labels == SKIN) > 0.99
+        maps["skin_lit"] = shrink(palette["skin_lit"]) > 0.5
     else:
         maps["tone"] = np.zeros((wh, ww, 3))
-        maps["tone_mask"] = np.zeros((wh, ww), bool)
+        maps["tone_mask"] = maps["skin_mask"] = maps["skin_lit"] = np.zeros((wh, ww), bool)
     maps = {k: np.asarray(v, np.float32) for k, v in maps.items()}
     palette.pop("flat", None)
+    palette.pop("skin_lit", None)
     return Target(mode, rgb, labels, lines, box, palette, (ww, wh), maps)

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -14,7 +15,7 @@ from PIL import Image
 
 from diffhair.camera import head_camera
 from diffhair.fit import FitOptions, fit, load_drawing, prepare_target
-from diffhair.fit import losses
+from diffhair.fit import losses, optimise
 from diffhair.fit.metrics import chamfer, iou, silhouette_chamfer
 from diffhair.fit.optimise import TERMS, AdamStage, schedule
 from diffhair.fit.run import Candidate, _plan, _standard_sizes
@@ -172,6 +173,52 @@ def test_recovers_the_shape_from_line_art(tmp_path):
     assert result.report["outline_chamfer_px"] < 3.0
 
 
+# ----------------------------------------------------------------------------- the shading search
+
+
+def _drawn(style, size):
+    """A style rendered hard at ``size`` and prepared as a colour-mode target."""
+    layout, hair, shading = build(style)
+    camera = head_camera(size, size, head_center=style.head_center, head_radius=style.head_radius)
+    layers = Renderer(layout, size, size)(hair, shading, camera, Sharpness.hard())
+    a = np.asarray(layers.composite)[..., 3:]
+    rgb = np.asarray(layers.composite)[..., :3] * a + (1 - a) * np.array([0.85, 0.9, 0.95])
+    target = prepare_target(rgb, "color", size=size)
+    return layout, hair, shading, camera, layers, {k: jnp.asarray(v) for k, v in target.maps.items()}
+
+
+def test_particle_footprints_show_what_the_renderer_shows():
+    layout, hair, shading, camera, layers, _ = _drawn(template("long"), 128)
+    owner, depth = optimise.particle_footprints(layout, hair, camera)
+    hair_px = np.asarray(layers.coverage) > 0.5
+    assert iou(owner >= 0, hair_px) > 0.93
+    both = (owner >= 0) & hair_px
+    # The particle painted on top is the one the renderer shows: their depths agree.
+    assert np.median(np.abs(depth[both] - np.asarray(layers.depth)[both])) < 0.02
+    head = owner == optimise.HEAD
+    assert head.any() and not (head & hair_px).mean() > 0.02
+
+
+def test_the_shading_search_puts_a_moved_highlight_back():
+    """The style's light turned 40 degrees away moves its highlight off the drawn one (Adam's
+    Dice then has no gradient); the search brings it back where the renderer draws it."""
+    truth = template("bob")
+    layout, hair, shading, camera, layers, maps = _drawn(truth, 192)
+    drawn = np.asarray(layers.highlight) > 0.5
+    turn = np.radians(40.0)
+    rot = np.array([[1, 0, 0], [0, np.cos(turn), -np.sin(turn)], [0, np.sin(turn), np.cos(turn)]])
+    away = eqx.tree_at(lambda s: s.light_direction, shading,
+                       jnp.asarray(rot @ np.asarray(shading.light_direction), jnp.float32))
+    d = optimise.shading_data(layout, hair, away, camera, maps)
+    assert not bool(optimise.touches_drawn_highlight(optimise.ShadeVars.of(away), d))
+    assert float(optimise.shading_cost(optimise.ShadeVars.of(shading), d)) < \
+        float(optimise.shading_cost(optimise.ShadeVars.of(away), d))
+    found, _ = optimise.refine_shading(layout, hair, away, camera, maps)
+    got = np.asarray(Renderer(layout, 192, 192)(hair, found, camera, Sharpness.hard()).highlight) > 0.5
+    assert got.any() and np.linalg.norm(_centroid(got) - _centroid(drawn)) < 8.0
+    assert iou(got, drawn) > 0.3
+
+
 # ----------------------------------------------------------------------------- the example drawings
 
 
@@ -192,10 +239,12 @@ def fitted_examples(tmp_path_factory):
     return out
 
 
-#: Known shortfall (issue 3 stays open for it): no template's bangs sweep diagonally across the
-#: face as swept.jpg's do; its fits reach hair IoU 0.918 to 0.920 and a silhouette chamfer of 2.6 to
-#: 4.3 px (runs differ in the last digits), so the mark is not strict.
-SWEPT_SHORT = pytest.mark.xfail(strict=False, reason="side-swept bangs not reached: IoU 0.918-0.920, chamfer 2.6-4.3 px")
+#: Known shortfall (issue 3 stays open for it): the bob template, which the trials pick for
+#: swept.jpg, lets its back hair's tips show below the chin, where the drawing has none, and the
+#: fit keeps them (thinner than a working pixel, its losses barely see them): hair IoU 0.918 to
+#: 0.924, silhouette chamfer 3.5 to 3.7 px. Letting the fit shorten strands cheaply removed them
+#: (2.0 to 2.2 px) but broke the recovery of a rendered style, so it was not kept.
+SWEPT_SHORT = pytest.mark.xfail(strict=False, reason="back-hair tips below the chin: IoU ~0.92, chamfer 3.5-3.7 px")
 
 
 @pytest.mark.slow
@@ -218,13 +267,8 @@ def test_example_drawings_fit_their_ground_truth(fitted_examples, name):
     assert _image_info(out / "compare.png")[0][0] > 3 * w and (out / "loss.png").exists()
 
 
-#: Known shortfall (issue 3 stays open for it): the bob fit's highlight band sits about 37 px
-#: below and right of the drawn one (highlight IoU 0.01).
-BOB_HIGHLIGHT_OFF = pytest.mark.xfail(strict=True, reason="bob's fitted highlight lands ~37 px off")
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize("name", [n if n != "bob" else pytest.param(n, marks=BOB_HIGHLIGHT_OFF) for n in EXAMPLES])
+@pytest.mark.parametrize("name", list(EXAMPLES))
 def test_example_highlights_land_where_drawn(fitted_examples, name):
     out = fitted_examples[name]
     high = _mask(DRAWINGS / f"{name}.highlight.png")
