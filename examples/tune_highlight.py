@@ -1,5 +1,5 @@
 """Tune only the shading of a given style (light direction, tone thresholds, highlight weight,
-shininess and threshold) so that its highlight and tones land where a target drawing has them;
+shininess and threshold, the skin's tone boundary) so that its highlight and tones land where a target drawing has them;
 the geometry stays exactly as it is.
 
     python examples/tune_highlight.py
@@ -41,7 +41,8 @@ def overlap(x, y):
     return (x & y).sum() / max((x | y).sum(), 1)
 
 
-print(f"residual {info['residual_before']:.4f} -> {info['residual_after']:.4f} in {info['steps']} LM steps")
+print(f"shading cost {info['cost_before']:.4f} -> {info['cost_after']:.4f} (kept: {info['kept']}, "
+      f"{info['steps']} LM steps)")
 print(f"highlight IoU with the target: {overlap(before.highlight, want.highlight):.3f} -> "
       f"{overlap(got.highlight, want.highlight):.3f}")
 print("light", np.round(np.asarray(tuned.light_direction), 3), "target", np.round(np.asarray(target_shading.light_direction), 3))
