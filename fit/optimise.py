@@ -30,6 +30,7 @@ from diffhair.model import HairLayout, HairParams, ShadingParams, particles
 from diffhair.order import draw_order
 from diffhair.render.pipeline import RenderConfig, Sharpness, render_layers
 from diffhair.render.shade import smoothstep01, soft_membership, specular_term
+from diffhair.render.splat import Body
 
 from . import losses
 from .params import FitParams, assemble, increasing
@@ -241,15 +242,11 @@ def shading_residuals(v: ShadeVars, d: ShadeData, hard: bool = False) -> jnp.nda
 
 
 def _head_hits(layout: HairLayout, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
-    """Camera depth of the head sphere at every pixel (inf off the head) and its unit normal."""
-    eye = np.asarray(camera.eye, np.float64)
-    c, rad = np.asarray(layout.head_center, np.float64), float(layout.head_radius)
-    rays = np.asarray(camera.pixel_rays(), np.float64)
-    b = rays @ (eye - c)
-    disc = b * b - (np.sum((eye - c) ** 2) - rad * rad)
-    t = np.where(disc > 0, -b - np.sqrt(np.maximum(disc, 0.0)), np.inf)
-    normal = (eye + np.where(np.isfinite(t), t, 0.0)[..., None] * rays - c) / rad
-    return t * (rays @ np.asarray(camera.rotation[2], np.float64)), normal
+    """Camera depth of the head sphere at every pixel (inf off the head) and its unit normal:
+    the renderer's body maps, hard-edged."""
+    cov, depth, normal = (np.asarray(a, np.float64)
+                          for a in Body.maps(camera, layout.head_center, layout.head_radius, 1e-3))
+    return np.where(cov > 0.5, depth, np.inf), normal
 
 
 #: ``particle_footprints`` marks pixels where the head is in front with this.
