@@ -146,6 +146,10 @@ def particles(layout: HairLayout, hair: HairParams) -> Particles:
     return particle_frames(layout, pos, hair.widths)
 
 
+#: :func:`particles` compiled, for callers on the host (one compile per model size).
+particles_jit = jax.jit(particles)
+
+
 def particle_frames(layout: HairLayout, pos: Float[Array, "n 3"], widths: Float[Array, "s"]) -> Particles:
     """Tangents, normals and billboard widths of particles at ``pos`` (from the spline, or from
     the spring-mass chain when animating)."""

@@ -26,13 +26,12 @@ from scipy import ndimage
 import optimistix as optx
 
 from diffhair.camera import Camera
-from diffhair.model import HairLayout, HairParams, ShadingParams, particles
-from diffhair.order import draw_order
+from diffhair.model import HairLayout, HairParams, ShadingParams, particles, particles_jit
 from diffhair.render.pipeline import RenderConfig, Sharpness, render_layers
 from diffhair.render.shade import smoothstep01, soft_membership, specular_term
-from diffhair.render.splat import Body
 
 from . import losses
+from .footprints import HEAD, head_hits, particle_footprints
 from .params import FitParams, assemble, increasing
 
 #: Image terms and regularisers, in the order of the loss history.
@@ -241,49 +240,6 @@ def shading_residuals(v: ShadeVars, d: ShadeData, hard: bool = False) -> jnp.nda
     return jnp.concatenate([r_tone.ravel(), r_high, r_skin, r_prior])
 
 
-def _head_hits(layout: HairLayout, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
-    """Camera depth of the head sphere at every pixel (inf off the head) and its unit normal:
-    the renderer's body maps, hard-edged."""
-    cov, depth, normal = (np.asarray(a, np.float64)
-                          for a in Body.maps(camera, layout.head_center, layout.head_radius, 1e-3))
-    return np.where(cov > 0.5, depth, np.inf), normal
-
-
-#: ``particle_footprints`` marks pixels where the head is in front with this.
-HEAD = -2
-
-
-def particle_footprints(layout: HairLayout, hair: HairParams, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
-    """Which particle each pixel shows (host numpy; -1 for nothing, :data:`HEAD` for the head)
-    and its camera depth (inf for nothing):
-    the billboards painted as hard discs in the renderer's drawing order (back to front), the
-    head sphere hiding what lies behind it. A particle's footprint is what the drawing can say
-    about it, which its centre pixel alone is not: billboards overlap many deep, and the one on
-    top at a pixel often has its centre several pixels away."""
-    parts = _particles_jit(layout, hair)
-    pos = np.asarray(parts.position, np.float64)
-    uv, z = (np.asarray(a, np.float64) for a in camera.project(parts.position))
-    r = np.maximum(0.5 * np.asarray(parts.width) * np.asarray(camera.pixel_scale(jnp.asarray(z))), 0.5)
-    w, h = camera.width, camera.height
-    owner = np.full((h, w), -1, np.int64)
-    owner_z = np.full((h, w), np.inf)
-    order = draw_order(layout, pos, np.asarray(camera.eye, np.float64))
-    real = np.asarray(layout.size)[np.asarray(layout.strand)] > 0
-    for i in order[(z[order] > 0) & real[order]]:
-        x0, x1 = max(int(uv[i, 0] - r[i]), 0), min(int(uv[i, 0] + r[i]) + 1, w)
-        y0, y1 = max(int(uv[i, 1] - r[i]), 0), min(int(uv[i, 1] + r[i]) + 1, h)
-        if x0 >= x1 or y0 >= y1:
-            continue
-        yy, xx = np.mgrid[y0:y1, x0:x1]
-        inside = (xx + 0.5 - uv[i, 0]) ** 2 + (yy + 0.5 - uv[i, 1]) ** 2 <= r[i] ** 2
-        owner[y0:y1, x0:x1][inside] = i
-        owner_z[y0:y1, x0:x1][inside] = z[i]
-    head_z, _ = _head_hits(layout, camera)
-    front = head_z < owner_z
-    owner[front] = HEAD
-    return owner, np.where(front, head_z, owner_z)
-
-
 def _nearest_sample(layout: HairLayout) -> np.ndarray:
     """Each particle's nearest specular sample on its strand (an index into ``spec_index``;
     -1 where its strand has none), whose highlight strip is drawn over it."""
@@ -325,9 +281,9 @@ def shading_data(layout: HairLayout, hair: HairParams, shading: ShadingParams, c
     high_target = np.bincount(to_sample[has], weights=high, minlength=m) / np.maximum(spec_px, 1.0)
     spec_px *= np.asarray(layout.spec_strand) >= 0
     # Skin: head pixels in front of all hair where the drawing shows skin.
-    _, head_normal = _head_hits(layout, camera)
+    _, head_normal = head_hits(layout, camera)
     on_skin = (owner == HEAD) & (np.asarray(maps["skin_mask"]) > 0.5)
-    parts = _particles_jit(layout, hair)
+    parts = particles_jit(layout, hair)
     idx = jnp.asarray(layout.spec_index)
     f = parts.normal.dtype
     spec_strand = np.asarray(layout.spec_strand)
@@ -542,8 +498,6 @@ def refine_shading(layout: HairLayout, hair: HairParams, shading: ShadingParams,
                                 jnp.exp(v.log_shininess), v.spec_threshold, skin))
     return out, {"cost_before": before, "cost_after": after, "kept": label, "steps": n_steps}
 
-
-_particles_jit = jax.jit(particles)
 
 
 @functools.partial(jax.jit, static_argnums=2)

@@ -2,8 +2,8 @@
 
     load + prepare target -> initial styles (a template, every template, or a style file),
     coloured from the drawing's palette and padded to one size -> brief Adam trials, keep the
-    best -> Adam coarse to fine -> Levenberg-Marquardt on the shading -> renders, metrics and
-    plots at the drawing's resolution.
+    best -> Adam coarse to fine -> strand tips the drawing does not show cut back ->
+    Levenberg-Marquardt on the shading -> renders, metrics and plots at the drawing's resolution.
 
 Interrupting (Ctrl-C, SIGTERM) writes a checkpoint and the current style; ``resume=True``
 continues from the checkpoint.
@@ -29,14 +29,14 @@ from diffhair import stop
 from diffhair.camera import head_camera
 from diffhair.errors import DiffhairError
 from diffhair.io import atomic_write_bytes
-from diffhair.model import build, model_sizes, pad_model, particles, to_style
+from diffhair.model import build, model_sizes, pad_model, particles_jit, to_style
 from diffhair.order import draw_order
 from diffhair.render.pipeline import Renderer, RenderConfig, Sharpness, _larger, overflow
 from diffhair.render.tiles import TileGrid
 from diffhair.style import Style, save_style, style_to_dict
 from diffhair.templates import TEMPLATES, template
 
-from . import losses, report
+from . import losses, report, trim
 from .metrics import score
 from .optimise import TERMS, WEIGHTS, AdamStage, Problem, refine_shading, schedule, search_shading
 from .params import FitParams
@@ -65,6 +65,7 @@ class FitOptions:
     size: int = 256  # working resolution (longer side)
     seed: int = 0
     refine: bool = True  # Levenberg-Marquardt on the shading after Adam
+    trim: bool = True  # cut back strand tips the drawing does not show (fit/trim.py)
     weights: dict = field(default_factory=dict)  # overrides of optimise.WEIGHTS
 
     def fingerprint(self, drawing: bytes) -> dict:
@@ -174,11 +175,9 @@ class Candidate:
         pos = self.stage.positions
         if pos is None:
             hair, _ = self.stage.hair()
-            pos = _particles(self.layout, hair).position
+            pos = particles_jit(self.layout, hair).position
         return draw_order(self.layout, np.asarray(pos), np.asarray(self.camera.eye)).astype(np.int32)
 
-
-_particles = jax.jit(particles)
 
 
 def _plan(cands: list[Candidate], target: Target) -> RenderConfig:
@@ -309,6 +308,11 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
 
     try:  # the checkpoint holds every step: --resume does only what follows
         hair, shading = cand.stage.hair()
+        trimmed = {}
+        if options.trim:
+            hair, trimmed = trim.trim_tips(cand.layout, hair, _output_camera(target, cand.style), target.hair,
+                                           initial=cand.hair0)
+        clock.lap("trim")
         hair = _outside_head(cand, hair)
         refine = {}
         if options.refine and target.mode == "color":
@@ -316,7 +320,8 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
         clock.lap("refine")
         style = to_style(cand.style, cand.layout, hair, shading)
         stop.check()
-        result = _finish(out, target, cand, style, hair, shading, history, refine, options, clock, config, full)
+        result = _finish(out, target, cand, style, hair, shading, history, {"trim": trimmed, "refine": refine}, options,
+                         clock, config, full)
     except KeyboardInterrupt:
         raise FitInterrupted(out) from None
     log(f"fitted {cand.name} in {result.report['seconds']:.1f} s: hair IoU {result.report['hair_iou']:.3f}, "
@@ -384,12 +389,19 @@ def _scaled(config: RenderConfig, w: int, h: int) -> RenderConfig:
                    strip_span=math.ceil(config.strip_span * k) + 1)
 
 
-def _finish(out: Path, target: Target, cand: Candidate, style: Style, hair, shading, history, refine,
-            options: FitOptions, clock: "_Clock", config: RenderConfig, source_size) -> FitResult:
-    """Render at the drawing's size, score, and write every output."""
+def _output_camera(target: Target, style: Style):
+    """The fit's view at the drawing's size."""
     w, h = target.size
-    camera = head_camera(w, h, head_center=style.head_center, head_radius=style.head_radius,
-                         head_box=target.head_box)
+    return head_camera(w, h, head_center=style.head_center, head_radius=style.head_radius,
+                       head_box=target.head_box)
+
+
+def _finish(out: Path, target: Target, cand: Candidate, style: Style, hair, shading, history, steps: dict,
+            options: FitOptions, clock: "_Clock", config: RenderConfig, source_size) -> FitResult:
+    """Render at the drawing's size, score, and write every output (``steps``: the reports of
+    the steps after Adam, by name)."""
+    w, h = target.size
+    camera = _output_camera(target, style)
     layers = Renderer(cand.layout, w, h, config=_scaled(config, w, h), grow=True)(hair, shading, camera,
                                                                                  Sharpness.hard())
     clock.lap("final_render")
@@ -412,7 +424,7 @@ def _finish(out: Path, target: Target, cand: Candidate, style: Style, hair, shad
         "head_box": list(target.head_box),
         "palette": {k: [list(map(float, c)) for c in v] for k, v in target.palette.items()
                     if k != "hair_area" and isinstance(v, list)},
-        "refine": refine,
+        **steps,
         "plausibility": {
             "points_inside_head": geo["inside_head"],
             "length_ratio": [float(x) for x in _range(geo["length"][real] / np.maximum(base["length"][real], 1e-9))],

@@ -15,13 +15,14 @@ from PIL import Image
 
 from diffhair.camera import head_camera
 from diffhair.fit import FitOptions, fit, load_drawing, prepare_target
-from diffhair.fit import losses, optimise
+from diffhair.fit import footprints, losses, optimise, trim
 from diffhair.fit.metrics import chamfer, iou, silhouette_chamfer
 from diffhair.fit.optimise import TERMS, AdamStage, schedule
 from diffhair.fit.run import Candidate, _plan, _standard_sizes
 from diffhair.io import save_png
-from diffhair.model import build, particles
+from diffhair.model import HairParams, build, particles
 from diffhair.render import Renderer, Sharpness
+from diffhair.spline import dense_curve
 from diffhair.style import load_style
 from diffhair.templates import template
 
@@ -189,14 +190,66 @@ def _drawn(style, size):
 
 def test_particle_footprints_show_what_the_renderer_shows():
     layout, hair, shading, camera, layers, _ = _drawn(template("long"), 128)
-    owner, depth = optimise.particle_footprints(layout, hair, camera)
+    owner, depth = footprints.particle_footprints(layout, hair, camera)
     hair_px = np.asarray(layers.coverage) > 0.5
     assert iou(owner >= 0, hair_px) > 0.93
     both = (owner >= 0) & hair_px
     # The particle painted on top is the one the renderer shows: their depths agree.
     assert np.median(np.abs(depth[both] - np.asarray(layers.depth)[both])) < 0.02
-    head = owner == optimise.HEAD
+    head = owner == footprints.HEAD
     assert head.any() and not (head & hair_px).mean() > 0.02
+
+
+def test_cut_strands_follow_the_old_curve():
+    layout, hair, _ = build(template("long"))
+    keep = np.ones(layout.n_strands)
+    keep[[0, 5]] = (0.6, 0.9)
+    cut = trim.cut_strands(hair.points, layout.counts, keep)
+    old = np.asarray(hair.points, np.float64)
+    assert np.array_equal(cut[1:5], old[1:5]) and np.allclose(cut[:, 0], old[:, 0])  # roots stay
+    curve, cum = dense_curve(old, layout.counts, samples=128, xp=np)
+    new_curve, new_cum = dense_curve(cut, layout.counts, xp=np)
+    for s, k in ((0, 0.6), (5, 0.9)):
+        assert new_cum[s, -1] == pytest.approx(k * cum[s, -1], rel=0.02)
+        # The new spline lies on the old one (within 1 % of its length; 0.4 to 0.7 % measured).
+        gap = np.linalg.norm(new_curve[s][:, None] - curve[s][None], axis=-1).min(axis=1).max()
+        assert gap < 0.01 * cum[s, -1]
+
+
+def test_tip_trim_cuts_back_what_the_drawing_does_not_show():
+    """A drawing of the long template with two strands shorter: the trim cuts those two back,
+    not past the drawn length (where other hair lies under a tip, cutting on gains nothing, and
+    the smallest cut is kept), and the render matches the drawing better; the drawing of the
+    style itself is left alone."""
+    style = template("long")
+    layout, hair, _ = build(style)
+    size = 384
+    camera = head_camera(size, size, head_center=style.head_center, head_radius=style.head_radius)
+    render = Renderer(layout, size, size)
+
+    def mask(h):
+        return np.asarray(render(h, *_shading_and(camera, style)).coverage) > 0.5
+
+    owner, _ = footprints.particle_footprints(layout, hair, camera)
+    # The two strands whose tips the view shows most (their last fifth's pixels).
+    tip_px = np.bincount(np.asarray(layout.strand)[owner[owner >= 0]][np.asarray(layout.t)[owner[owner >= 0]] > 0.8],
+                         minlength=layout.n_strands)
+    short = np.argsort(tip_px)[-2:]
+    keep = np.ones(layout.n_strands)
+    keep[short] = 0.7
+    drawn = mask(HairParams(jnp.asarray(trim.cut_strands(hair.points, layout.counts, keep), jnp.float32),
+                            hair.widths))
+    trimmed, info = trim.trim_tips(layout, hair, camera, drawn)
+    got = trim.tip_cuts(layout, hair, camera, drawn)[0]
+    assert set(np.nonzero(got < 1.0)[0]) >= set(short) and info["strands_cut"] <= 4
+    assert np.all((got[short] >= 0.7 - 0.05) & (got[short] <= 0.9))
+    assert iou(mask(trimmed), drawn) > iou(mask(hair), drawn) + 0.005
+    _, untouched = trim.trim_tips(layout, hair, camera, mask(hair))
+    assert untouched["strands_cut"] == 0
+
+
+def _shading_and(camera, style):
+    return build(style)[2], camera, Sharpness.hard()
 
 
 def test_the_shading_search_puts_a_moved_highlight_back():
@@ -239,16 +292,8 @@ def fitted_examples(tmp_path_factory):
     return out
 
 
-#: Known shortfall (issue 3 stays open for it): the bob template, which the trials pick for
-#: swept.jpg, lets its back hair's tips show below the chin, where the drawing has none, and the
-#: fit keeps them (thinner than a working pixel, its losses barely see them): hair IoU 0.918 to
-#: 0.924, silhouette chamfer 3.5 to 3.7 px. Letting the fit shorten strands cheaply removed them
-#: (2.0 to 2.2 px) but broke the recovery of a rendered style, so it was not kept.
-SWEPT_SHORT = pytest.mark.xfail(strict=False, reason="back-hair tips below the chin: IoU ~0.92, chamfer 3.5-3.7 px")
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize("name", [n if n != "swept" else pytest.param(n, marks=SWEPT_SHORT) for n in EXAMPLES])
+@pytest.mark.parametrize("name", list(EXAMPLES))
 def test_example_drawings_fit_their_ground_truth(fitted_examples, name):
     out = fitted_examples[name]
     hair = _mask(DRAWINGS / f"{name}.hair.png")

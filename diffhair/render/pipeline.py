@@ -25,7 +25,7 @@ from jaxtyping import Array, Float
 
 from ..camera import Camera
 from ..errors import DiffhairError
-from ..model import HairLayout, HairParams, ShadingParams, particles, root_fade, simplex_vertices
+from ..model import HairLayout, HairParams, ShadingParams, particles, particles_jit, root_fade, simplex_vertices
 from ..order import draw_order
 from .highlight import link_groups, specular_groups, strip_segments, zigzag_alpha
 from .outline import sobel_outline
@@ -230,7 +230,6 @@ BYTES_PER_PIXEL = 250
 
 # Module-level jits: every Renderer of the same sizes reuses one compile.
 _render_jit = jax.jit(render_layers, static_argnums=1)
-_particles_jit = jax.jit(particles)
 _probe_jit = jax.jit(probe_sizes, static_argnums=1)
 
 
@@ -251,7 +250,7 @@ class Renderer:
         self._planned = config is not None
         self.grow = (config is None) if grow is None else grow
         self._render = _render_jit
-        self._particles = _particles_jit
+        self._particles = particles_jit
         self._probe = _probe_jit
 
     def grid_tiles(self) -> int:

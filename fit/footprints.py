@@ -1,0 +1,61 @@
+"""Which particle each pixel shows: the billboards painted as hard discs in the renderer's
+drawing order, on the host. The discrete steps of a fit (the shading search, the tip trim) ask
+what the drawing says about each particle, and a particle's footprint is the answer, which its
+centre pixel alone is not: billboards overlap many deep, and the one on top at a pixel often has
+its centre several pixels away."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from diffhair.camera import Camera
+from diffhair.model import HairLayout, HairParams, particles_jit
+from diffhair.order import draw_order
+from diffhair.render.splat import Body
+
+#: :func:`particle_footprints` marks pixels where the head is in front with this.
+HEAD = -2
+
+
+def head_hits(layout: HairLayout, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
+    """Camera depth of the head sphere at every pixel (inf off the head) and its unit normal:
+    the renderer's body maps, hard-edged."""
+    cov, depth, normal = (np.asarray(a, np.float64)
+                          for a in Body.maps(camera, layout.head_center, layout.head_radius, 1e-3))
+    return np.where(cov > 0.5, depth, np.inf), normal
+
+
+def discs(camera: Camera, position, width) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pixel centre, pixel radius (at least half a pixel, as the renderer's splats) and camera
+    depth of billboards at ``position`` (n, 3) of ``width`` (n,) world units."""
+    uv, z = camera.project(jnp.asarray(position, camera.focal.dtype))
+    r = 0.5 * jnp.asarray(width, z.dtype) * camera.pixel_scale(z)
+    return np.asarray(uv, np.float64), np.maximum(np.asarray(r, np.float64), 0.5), np.asarray(z, np.float64)
+
+
+def particle_footprints(layout: HairLayout, hair: HairParams, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
+    """Which particle each pixel shows (-1 for nothing, :data:`HEAD` for the head) and its
+    camera depth (inf for nothing): the billboards painted as hard discs back to front, the
+    head sphere hiding what lies behind it."""
+    parts = particles_jit(layout, hair)
+    pos = np.asarray(parts.position, np.float64)
+    uv, r, z = discs(camera, parts.position, parts.width)
+    w, h = camera.width, camera.height
+    owner = np.full((h, w), -1, np.int64)
+    owner_z = np.full((h, w), np.inf)
+    order = draw_order(layout, pos, np.asarray(camera.eye, np.float64))
+    real = np.asarray(layout.size)[np.asarray(layout.strand)] > 0
+    for i in order[(z[order] > 0) & real[order]]:
+        x0, x1 = max(int(uv[i, 0] - r[i]), 0), min(int(uv[i, 0] + r[i]) + 1, w)
+        y0, y1 = max(int(uv[i, 1] - r[i]), 0), min(int(uv[i, 1] + r[i]) + 1, h)
+        if x0 >= x1 or y0 >= y1:
+            continue
+        yy, xx = np.mgrid[y0:y1, x0:x1]
+        inside = (xx + 0.5 - uv[i, 0]) ** 2 + (yy + 0.5 - uv[i, 1]) ** 2 <= r[i] ** 2
+        owner[y0:y1, x0:x1][inside] = i
+        owner_z[y0:y1, x0:x1][inside] = z[i]
+    head_z, _ = head_hits(layout, camera)
+    front = head_z < owner_z
+    owner[front] = HEAD
+    return owner, np.where(front, head_z, owner_z)
