@@ -43,8 +43,14 @@ from .params import FitParams
 from .target import ANALYSIS_SIDE, Target, drawing_size, load_drawing, prepare_target
 
 CHECKPOINT = "checkpoint.npz"
-#: Adam steps each template gets in ``--template auto`` before the best is kept.
+#: ``--template auto``: every template gets TRIAL_STEPS Adam steps, and the best two (the second
+#: within TRIAL_CLOSE times the best's loss) go on to TRIAL_FINAL_STEPS before the better is kept.
+#: Eight steps favour a template that matches early over one that must move further but can: on
+#: the bob line art, spiky led at step 8 (0.045 against bob's 0.057), bob led from step 24 (0.033
+#: against 0.036) and fitted it far better (hair IoU 0.954 against 0.861).
 TRIAL_STEPS = 8
+TRIAL_FINAL_STEPS = 24
+TRIAL_CLOSE = 1.5
 
 
 class FitInterrupted(Exception):
@@ -261,30 +267,16 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
     phase = "trials" if ckpt is None else "main"
     try:
         if ckpt is None:
-            # Brief trials of every candidate; keep the one that matches best.
-            trials = {}
-            n_trial = min(TRIAL_STEPS, options.steps) if len(cands) > 1 else 0
-            for c in cands:
-                cand = c
-                c.stage = AdamStage(c.problem, config, c.p0)
-                h: list[dict] = []
-                for i in range(n_trial):
-                    config = _step(c, schedule(i, options.steps), h, config, log)
-                    stop.check()
-                trials[c.name] = _image_loss(h[-1]) if h else 0.0
-                if len(cands) > 1:
-                    bar.set_description(f"trial {c.name}")
-                c.history = h
-            cand = min(cands, key=lambda c: trials[c.name])
-            history, step = cand.history, n_trial
+            cand, config, summary = _trials(cands, target, options, config, bar, log)
+            history, step = cand.history, len(cand.history)
             clock.lap("trials")
             if options.refine and target.mode == "color":
                 _search_shading(cand, config)
                 clock.lap("search")
             phase = "main"
-            bar.update(n_trial)
-            if len(cands) > 1:
-                log("template trials: " + ", ".join(f"{n} {v:.5f}" for n, v in trials.items()) + f" -> {cand.name}")
+            bar.update(step)
+            if summary:
+                log(summary)
         bar.set_description(cand.name)
         for i in range(step, options.steps):
             config = _step(cand, schedule(i, options.steps), history, config, log)
@@ -329,6 +321,34 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
     return result
 
 
+def _trials(cands: list[Candidate], target: Target, options: FitOptions, config: RenderConfig, bar, log
+            ) -> tuple[Candidate, RenderConfig, str]:
+    """Brief Adam trials of the candidates (:data:`TRIAL_STEPS`, then the close best two to
+    :data:`TRIAL_FINAL_STEPS`); the best, the capacities as they ended, and a line saying so."""
+    for c in cands:
+        c.stage, c.history = AdamStage(c.problem, config, c.p0), []
+    if len(cands) == 1:
+        return cands[0], config, ""
+    loss = {}
+
+    def run(field: list[Candidate], n_steps: int) -> str:
+        nonlocal config
+        for c in field:
+            bar.set_description(f"trial {c.name}")
+            for i in range(len(c.history), min(n_steps, options.steps)):
+                config = _step(c, schedule(i, options.steps), c.history, config, log)
+                stop.check()
+            loss[c.name] = _image_loss(c.history[-1], target.mode)
+        return ", ".join(f"{c.name} {loss[c.name]:.5f}" for c in field)
+
+    rounds = [run(cands, TRIAL_STEPS)]
+    best = sorted(cands, key=lambda c: loss[c.name])[:2]
+    if loss[best[1].name] <= TRIAL_CLOSE * loss[best[0].name]:
+        rounds.append(run(best, TRIAL_FINAL_STEPS))
+    chosen = min(best, key=lambda c: loss[c.name])
+    return chosen, config, "template trials: " + "; then ".join(rounds) + f" -> {chosen.name}"
+
+
 def _step(c: Candidate, sched, history: list, config: RenderConfig, log=print) -> RenderConfig:
     loss, terms, stats = c.stage.step(sched, c.order())
     if overflow(stats):
@@ -368,8 +388,9 @@ def _outside_head(c: Candidate, hair):
     return type(hair)(jnp.asarray(pts, hair.points.dtype), hair.widths)
 
 
-def _image_loss(h: dict) -> float:
-    w = WEIGHTS["color"]
+def _image_loss(h: dict, mode: str) -> float:
+    """How well a trial matches the drawing: the image terms of the mode, by their weights."""
+    w = WEIGHTS[mode]
     return sum(w[k] * h[k] for k in ("coverage", "outline", "tone", "highlight"))
 
 

@@ -15,7 +15,7 @@ from PIL import Image
 
 from diffhair.camera import head_camera
 from diffhair.fit import FitOptions, fit, load_drawing, prepare_target
-from diffhair.fit import footprints, losses, optimise, trim
+from diffhair.fit import footprints, losses, optimise, run, trim
 from diffhair.fit.metrics import chamfer, iou, silhouette_chamfer
 from diffhair.fit.optimise import TERMS, AdamStage, schedule
 from diffhair.fit.run import Candidate, _plan, _standard_sizes
@@ -24,7 +24,7 @@ from diffhair.model import HairParams, build, particles
 from diffhair.render import Renderer, Sharpness
 from diffhair.spline import dense_curve
 from diffhair.style import load_style
-from diffhair.templates import template
+from diffhair.templates import TEMPLATES, template
 
 DRAWINGS = Path(__file__).resolve().parents[1] / "docs" / "drawings"
 #: Head boxes of the example drawings (from their SVG sources) and their files.
@@ -310,6 +310,21 @@ def test_example_drawings_fit_their_ground_truth(fitted_examples, name):
     assert _image_info(out / "render.png") == ((w, h), "RGBA") and _image_info(out / "hair.png") == ((w, h), "RGBA")
     assert _image_info(out / "outline.png") == ((w, h), "L") == _image_info(out / "highlight.png")
     assert _image_info(out / "compare.png")[0][0] > 3 * w and (out / "loss.png").exists()
+
+
+@pytest.mark.slow
+def test_template_trials_pick_the_template_that_fits_line_art():
+    """On the bob line art spiky matches best after the first trial round (it covers the head
+    early; bob must move its locks), bob from step 24, and bob fits it far better (hair IoU
+    0.954 against 0.861): the second round picks it."""
+    from tqdm import tqdm
+
+    target = prepare_target(load_drawing(DRAWINGS / "bob.lines.png"), "lines", EXAMPLES["bob"][1])
+    options = FitOptions(mode="lines")  # 150 steps: the trials walk the schedule of a default fit
+    cands = [Candidate(n, template(n), target, _standard_sizes([]), options) for n in TEMPLATES]
+    chosen, _, said = run._trials(cands, target, options, _plan(cands, target), tqdm(disable=True), print)
+    assert chosen.name == "bob" and len(chosen.history) == run.TRIAL_FINAL_STEPS, said
+    assert said.startswith("template trials:") and "; then " in said
 
 
 @pytest.mark.slow
