@@ -185,7 +185,6 @@ class Candidate:
         return draw_order(self.layout, np.asarray(pos), np.asarray(self.camera.eye)).astype(np.int32)
 
 
-
 def _plan(cands: list[Candidate], target: Target) -> RenderConfig:
     w, h = target.work_size
     renderer = Renderer(cands[0].layout, w, h)
