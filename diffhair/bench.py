@@ -34,19 +34,24 @@ def _median_ms(fn, repeats: int) -> float:
 
 
 def splats_per_pixel(items: dict, aa_px: float, coverage: np.ndarray) -> float:
-    """Mean number of splats whose footprint reaches a covered pixel (coverage > 0.5)."""
+    """Mean number of segment splats whose footprint reaches a covered pixel (coverage > 0.5)."""
     h, w = coverage.shape
     count = np.zeros((h, w), np.int32)
-    x, y, r = (np.asarray(items[k], dtype=np.float64) for k in ("x", "y", "r"))
-    reach = np.sqrt(r * r + r * aa_px)
-    for cx, cy, rr in zip(x, y, reach):
-        x0, x1 = max(int(cx - rr), 0), min(int(cx + rr) + 1, w)
-        y0, y1 = max(int(cy - rr), 0), min(int(cy + rr) + 1, h)
+    x, y, dx, dy, r, dr = (np.asarray(items[k], dtype=np.float64) for k in ("x", "y", "dx", "dy", "r", "dr"))
+    for cx, cy, ex, ey, ra, rd in zip(x, y, dx, dy, r, dr):
+        big = max(ra, ra + rd)
+        reach = np.sqrt(big * big + big * aa_px)
+        x0, x1 = max(int(min(cx, cx + ex) - reach), 0), min(int(max(cx, cx + ex) + reach) + 1, w)
+        y0, y1 = max(int(min(cy, cy + ey) - reach), 0), min(int(max(cy, cy + ey) + reach) + 1, h)
         if x0 >= x1 or y0 >= y1:
             continue
-        px = np.arange(x0, x1) + 0.5 - cx
-        py = np.arange(y0, y1) + 0.5 - cy
-        count[y0:y1, x0:x1] += (py[:, None] ** 2 + px[None, :] ** 2 < rr * rr).astype(np.int32)
+        px = (np.arange(x0, x1) + 0.5 - cx)[None, :]
+        py = (np.arange(y0, y1) + 0.5 - cy)[:, None]
+        len2 = ex * ex + ey * ey
+        u = np.clip((px * ex + py * ey) / len2, 0.0, 1.0) if len2 > 1e-4 else np.zeros_like(px * py)
+        rr = ra + u * rd
+        d2 = (px - u * ex) ** 2 + (py - u * ey) ** 2
+        count[y0:y1, x0:x1] += (d2 < rr * rr + rr * aa_px).astype(np.int32)
     covered = coverage > 0.5
     return float(count[covered].mean()) if covered.any() else 0.0
 
@@ -72,9 +77,9 @@ def _jax_bench(repeats: int) -> dict:
     import jax.numpy as jnp
 
     from .camera import head_camera
-    from .model import build, particles
+    from .model import build, particles, segment_ends
     from .render import Renderer, Sharpness, overflow, render_layers
-    from .render.splat import project_splats
+    from .render.splat import project_segments
     from .templates import template
 
     result: dict = {}
@@ -114,7 +119,7 @@ def _jax_bench(repeats: int) -> dict:
     result["jax_fwd_bwd_ms"] = round(_median_ms(fwd_bwd, repeats), 1)
     (_, stats), _ = value_and_grad(hair, shading, order)
     layers = renderer(hair, shading, camera, sharp)
-    items, _, _ = project_splats(particles(layout, hair), camera, sharp.opacity, sharp.aa_px)
+    items, _, _ = project_segments(particles(layout, hair), segment_ends(layout), camera, sharp.aa_px)
     coverage = np.asarray(layers.coverage)
     result.update({
         "template": BENCH_TEMPLATE, "size": size, "particles": layout.n_particles, "strands": layout.n_strands,

@@ -49,8 +49,11 @@ class Camera(eqx.Module):
         v, u = jnp.meshgrid(jnp.arange(self.height) + 0.5, jnp.arange(self.width) + 0.5, indexing="ij")
         d = jnp.stack([(u - self.principal[0]) / self.focal[0], (v - self.principal[1]) / self.focal[1],
                        jnp.ones_like(u)], axis=-1)
-        d = d @ self.rotation  # camera -> world
-        return d / jnp.linalg.norm(d, axis=-1, keepdims=True)
+        # Camera -> world and the norm written out: XLA on the CPU multiplies and reduces a minor
+        # axis of 3 very slowly.
+        d = sum(d[..., i:i + 1] * self.rotation[i] for i in range(3))
+        x, y, z = d[..., 0], d[..., 1], d[..., 2]
+        return d / jnp.sqrt(x * x + y * y + z * z)[..., None]
 
     @property
     def size(self) -> tuple[int, int]:

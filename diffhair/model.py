@@ -22,12 +22,11 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .constants import ID_CHANNELS
 from .physics import settle as settle_outside
 from .spline import dense_curve, resample_by_arc_length
 from .style import Shading, Specular, Style, Tones
 
-#: Channels of the reference buffer's strand identity (vertices of a regular 4-simplex).
-ID_CHANNELS = 4
 
 
 # ----------------------------------------------------------------------------- pytrees
@@ -128,14 +127,25 @@ def perpendicular(v):
     return safe_normalize(jnp.cross(v, axis), ey)
 
 
+#: Below this sine of the angle between T and H, a strand runs straight out of the head and
+#: R = T x H has no direction of its own (in float32 it is rounding noise, about 1e-7 long): a
+#: fixed perpendicular of T is blended in, fully at sine 0.
+RADIAL_SINE = 1.0e-2
+
+
 def strand_normals(tangent: Float[Array, "n 3"], outward: Float[Array, "n 3"]) -> Float[Array, "n 3"]:
     """N = normalize(R x T) with R = T x H (SPEC 1): perpendicular to T, facing away from the head.
 
-    (The paper's normalize(T) x normalize(R) points into the head.) Where T is parallel to H, R
-    vanishes and a fixed perpendicular of T stands in for it, so no NaN appears.
+    (The paper's normalize(T) x normalize(R) points into the head.) T and H are unit, so |R| is
+    the sine of their angle; where it falls under :data:`RADIAL_SINE` (a radial strand) a fixed
+    perpendicular of T is blended into R, continuously, so the normal is stable instead of
+    following float rounding, and no NaN appears.
     """
     r = jnp.cross(tangent, outward)
-    r = safe_normalize(r, perpendicular(tangent))
+    sine = jnp.sqrt(jnp.sum(r * r, axis=-1, keepdims=True))
+    fixed = perpendicular(tangent)
+    r = r + jnp.maximum(RADIAL_SINE - sine, 0.0) * fixed
+    r = safe_normalize(r, fixed)
     return safe_normalize(jnp.cross(r, tangent), outward)
 
 
@@ -148,6 +158,15 @@ def particles(layout: HairLayout, hair: HairParams) -> Particles:
 
 #: :func:`particles` compiled, for callers on the host (one compile per model size).
 particles_jit = jax.jit(particles)
+
+
+def segment_ends(layout: HairLayout):
+    """The particle each particle's segment splat runs to (:mod:`diffhair.render.splat`): the
+    next one along its strand, itself at the tip."""
+    strand = jnp.asarray(layout.strand)
+    idx = jnp.arange(strand.shape[0])
+    last = jnp.asarray(layout.first)[strand] + jnp.asarray(layout.size)[strand] - 1
+    return jnp.where(idx < last, idx + 1, idx)
 
 
 def particle_frames(layout: HairLayout, pos: Float[Array, "n 3"], widths: Float[Array, "s"]) -> Particles:

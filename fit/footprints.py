@@ -1,8 +1,8 @@
-"""Which particle each pixel shows: the billboards painted as hard discs in the renderer's
-drawing order, on the host. The discrete steps of a fit (the shading search, the tip trim) ask
-what the drawing says about each particle, and a particle's footprint is the answer, which its
-centre pixel alone is not: billboards overlap many deep, and the one on top at a pixel often has
-its centre several pixels away."""
+"""Which particle each pixel shows: the segment splats painted hard in the renderer's drawing
+order, on the host. The discrete steps of a fit (the shading search, the tip trim) ask what the
+drawing says about each particle, and a particle's footprint is the answer, which its centre
+pixel alone is not: splats overlap many deep, and the one on top at a pixel often has its centre
+several pixels away."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from diffhair.camera import Camera
-from diffhair.model import HairLayout, HairParams, particles_jit
+from diffhair.model import HairLayout, HairParams, particles_jit, segment_ends
 from diffhair.order import draw_order
 from diffhair.render.splat import Body
 
@@ -27,32 +27,50 @@ def head_hits(layout: HairLayout, camera: Camera) -> tuple[np.ndarray, np.ndarra
 
 
 def discs(camera: Camera, position, width) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Pixel centre, pixel radius (at least half a pixel, as the renderer's splats) and camera
-    depth of billboards at ``position`` (n, 3) of ``width`` (n,) world units."""
+    """Pixel centre, pixel radius (at least half a pixel) and camera depth of particles at
+    ``position`` (n, 3) of billboard ``width`` (n,) world units."""
     uv, z = camera.project(jnp.asarray(position, camera.focal.dtype))
     r = 0.5 * jnp.asarray(width, z.dtype) * camera.pixel_scale(z)
     return np.asarray(uv, np.float64), np.maximum(np.asarray(r, np.float64), 0.5), np.asarray(z, np.float64)
 
 
+def segment_mask(xs: np.ndarray, ys: np.ndarray, a: np.ndarray, d: np.ndarray, r: np.ndarray,
+                 dr: np.ndarray) -> np.ndarray:
+    """(n, len(ys), len(xs)): which pixel centres each segment splat covers, hard (as the
+    renderer's :func:`~diffhair.render.splat.capsule_alpha` at its hard settings): within
+    r + u dr of the point a + u d nearest them, u in [0, 1]."""
+    ox = xs[None, None, :] - a[:, 0, None, None]
+    oy = ys[None, :, None] - a[:, 1, None, None]
+    dx, dy = d[:, 0, None, None], d[:, 1, None, None]
+    len2 = dx * dx + dy * dy
+    u = np.clip(np.where(len2 > 1e-4, (ox * dx + oy * dy) / np.maximum(len2, 1e-4), 0.0), 0.0, 1.0)
+    rr = r[:, None, None] + u * dr[:, None, None]
+    return (ox - u * dx) ** 2 + (oy - u * dy) ** 2 <= rr * rr
+
+
 def particle_footprints(layout: HairLayout, hair: HairParams, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
     """Which particle each pixel shows (-1 for nothing, :data:`HEAD` for the head) and its
-    camera depth (inf for nothing): the billboards painted as hard discs back to front, the
-    head sphere hiding what lies behind it."""
+    camera depth (inf for nothing): the segment splats painted hard back to front, the head
+    sphere hiding what lies behind it."""
     parts = particles_jit(layout, hair)
     pos = np.asarray(parts.position, np.float64)
     uv, r, z = discs(camera, parts.position, parts.width)
+    nxt = np.asarray(segment_ends(layout))
+    d, dr = uv[nxt] - uv, r[nxt] - r
     w, h = camera.width, camera.height
     owner = np.full((h, w), -1, np.int64)
     owner_z = np.full((h, w), np.inf)
     order = draw_order(layout, pos, np.asarray(camera.eye, np.float64))
     real = np.asarray(layout.size)[np.asarray(layout.strand)] > 0
-    for i in order[(z[order] > 0) & real[order]]:
-        x0, x1 = max(int(uv[i, 0] - r[i]), 0), min(int(uv[i, 0] + r[i]) + 1, w)
-        y0, y1 = max(int(uv[i, 1] - r[i]), 0), min(int(uv[i, 1] + r[i]) + 1, h)
+    lo = np.minimum(uv, uv[nxt]) - np.maximum(r, r[nxt])[:, None]
+    hi = np.maximum(uv, uv[nxt]) + np.maximum(r, r[nxt])[:, None]
+    for i in order[(z[order] > 0) & (z[nxt[order]] > 0) & real[order]]:
+        x0, x1 = max(int(lo[i, 0]), 0), min(int(hi[i, 0]) + 1, w)
+        y0, y1 = max(int(lo[i, 1]), 0), min(int(hi[i, 1]) + 1, h)
         if x0 >= x1 or y0 >= y1:
             continue
-        yy, xx = np.mgrid[y0:y1, x0:x1]
-        inside = (xx + 0.5 - uv[i, 0]) ** 2 + (yy + 0.5 - uv[i, 1]) ** 2 <= r[i] ** 2
+        inside = segment_mask(np.arange(x0, x1) + 0.5, np.arange(y0, y1) + 0.5, uv[i:i + 1], d[i:i + 1],
+                              r[i:i + 1], dr[i:i + 1])[0]
         owner[y0:y1, x0:x1][inside] = i
         owner_z[y0:y1, x0:x1][inside] = z[i]
     head_z, _ = head_hits(layout, camera)

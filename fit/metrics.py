@@ -48,3 +48,42 @@ def score(coverage: np.ndarray, ink: np.ndarray, highlight: np.ndarray, hair_mas
         "outline_chamfer_px": chamfer(ink > 0.5, line_mask),
         "highlight_iou": iou(highlight > 0.5, highlight_mask),
     }
+
+
+def bead_count(outline: np.ndarray, smallest: int = 3, largest: int = 60, roundness: float = 2.5) -> int:
+    """Beads in an outline layer: small, round non-ink regions enclosed by ink (``smallest`` to
+    ``largest`` pixels, major over minor axis under ``roundness``, not touching the image's
+    edge). A strand drawn as a chain of discs that stop overlapping is outlined as a string of
+    them; the thin slivers of a tapering tip are not round and do not count."""
+    from skimage.measure import label, regionprops
+
+    free = np.asarray(outline) < 0.5
+    h, w = free.shape
+    n = 0
+    for region in regionprops(label(free, connectivity=1)):
+        y0, x0, y1, x1 = region.bbox
+        if y0 == 0 or x0 == 0 or y1 == h or x1 == w or not smallest <= region.area <= largest:
+            continue
+        if region.axis_major_length < roundness * max(region.axis_minor_length, 1e-6):
+            n += 1
+    return n
+
+
+def curve_bend(curve: np.ndarray, least: int = 8) -> float:
+    """How far the pixels of each connected curve in a mask (8-connected, at least ``least``
+    pixels) stray from the straight line fitted through them (total least squares): the RMS
+    distance in pixels, the largest over the curves (0 when there are none). A tone boundary
+    across a lock (N.L is constant across one) runs straight across it; following the edge of a
+    round billboard it bows by the billboard's radius. Pixel steps alone score about 0.3."""
+    from skimage.measure import label
+
+    labels = label(np.asarray(curve, bool), connectivity=2)
+    worst = 0.0
+    for k in range(1, labels.max() + 1):
+        pts = np.argwhere(labels == k).astype(np.float64)
+        if len(pts) < least:
+            continue
+        pts -= pts.mean(axis=0)
+        _, _, axes = np.linalg.svd(pts, full_matrices=False)
+        worst = max(worst, float(np.sqrt(np.mean((pts @ axes[1]) ** 2))))
+    return worst

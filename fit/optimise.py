@@ -28,7 +28,7 @@ import optimistix as optx
 from diffhair.camera import Camera
 from diffhair.model import HairLayout, HairParams, ShadingParams, particles, particles_jit
 from diffhair.render.pipeline import RenderConfig, Sharpness, render_layers
-from diffhair.render.shade import smoothstep01, soft_membership, specular_term
+from diffhair.render.shade import smoothstep01, specular_term
 
 from . import losses
 from .footprints import HEAD, head_hits, particle_footprints
@@ -232,7 +232,8 @@ def shading_residuals(v: ShadeVars, d: ShadeData, hard: bool = False) -> jnp.nda
     r_tone = (lit - d.tone_target) * jnp.sqrt(_share(d.tone_px))[:, None]
     spec = specular_term(d.spec_normal, d.spec_tangent, light, ks=d.ks, weight=v.weight,
                          shininess=jnp.exp(v.log_shininess))
-    member = (spec > v.spec_threshold).astype(spec.dtype) if hard else soft_membership(spec, v.spec_threshold, 0.05)
+    # A sigmoid (not the renderer's compact step): the solver needs a slope far from the threshold too.
+    member = (spec > v.spec_threshold).astype(spec.dtype) if hard else jax.nn.sigmoid((spec - v.spec_threshold) / 0.05)
     r_high = (member - d.high_target) * jnp.sqrt(_highlight_share(d))
     skin = _step(d.skin_normal @ light - v.skin_threshold, hard, 0.1)
     r_skin = (skin - d.skin_lit) / jnp.sqrt(jnp.maximum(d.skin_lit.shape[0], 1.0))
@@ -342,7 +343,7 @@ def _strip_terms(marked, d: ShadeData):
     hit = on & (d.highlight_dt[y, x] <= STRIP_NEAR_PX)
     s = d.crossing.shape[0]
     covered = jnp.zeros(s + 1, d.spec_uv.dtype).at[jnp.where(hit, strand, s)].max(1.0)
-    # A point with no neighbour's point to link to is drawn as a short lone mark, not a strip.
+    # A point with no neighbour's point to link to is not drawn: only strips are.
     covered = covered[:s] * jnp.maximum(covered[jnp.where(d.left >= 0, d.left, s)],
                                         covered[jnp.where(d.right >= 0, d.right, s)])
     miss = jnp.sum(d.crossing * (1.0 - covered)) / jnp.maximum(jnp.sum(d.crossing), 1e-9)

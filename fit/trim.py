@@ -4,7 +4,7 @@ The gradient fit works at a few hundred pixels, where a strand's tapering tip is
 pixel: its coverage barely registers, so tips that stray past the drawn silhouette (below the
 chin, past the points of a fringe) survive the fit. At the drawing's resolution they show. After
 the fit, each strand that shows hair outside the drawn silhouette is tried at a few shorter
-lengths, painted as its billboards' discs at the drawing's size (as
+lengths, painted as its segment splats at the drawing's size (as
 :mod:`~diffhair.fit.footprints` paints them), and the length that matches the drawn hair best is
 kept. A shorter strand is its old curve's first part, its control points laid again along it:
 the same number of points, the same shape, the paper's width profile tapering to the new tip
@@ -20,7 +20,7 @@ from diffhair.camera import Camera
 from diffhair.model import HairLayout, HairParams, particles_jit, width_profile
 from diffhair.spline import dense_curve
 
-from .footprints import discs, head_hits
+from .footprints import discs, head_hits, segment_mask
 from .metrics import iou
 
 #: The lengths (shares of its fitted length) a strand is tried at: a drawing shows where hair
@@ -48,7 +48,8 @@ def cut_strands(points: np.ndarray, counts: np.ndarray, keep: np.ndarray) -> np.
 
 
 class _Paint:
-    """Discs painted into a box of the image: which pixels of it they show in front of the head."""
+    """A strand's segment splats painted into a box of the image: which pixels of it they show in
+    front of the head."""
 
     def __init__(self, uv, r, z, head_z: np.ndarray):
         h, w = head_z.shape
@@ -57,8 +58,8 @@ class _Paint:
         if self.y0 >= y1 or self.x0 >= x1:
             self.y0, self.x0, y1, x1 = 0, 0, 0, 0
         ys, xs = np.arange(self.y0, y1) + 0.5, np.arange(self.x0, x1) + 0.5
-        inside = ((xs[None, None, :] - uv[:, 0, None, None]) ** 2 + (ys[None, :, None] - uv[:, 1, None, None]) ** 2
-                  <= r[:, None, None] ** 2)
+        nxt = np.minimum(np.arange(len(r)) + 1, len(r) - 1)  # a strand's particles, root first
+        inside = segment_mask(xs, ys, uv, uv[nxt] - uv, r, r[nxt] - r)
         front = (z[:, None, None] > 0) & (z[:, None, None] < head_z[self.y0:y1, self.x0:x1][None])
         self.mask = np.any(inside & front, axis=0)
         self.box = (slice(self.y0, y1), slice(self.x0, x1))

@@ -1,8 +1,10 @@
 """The slow, obviously-correct reference of the splat compositor (SPEC 2).
 
 For every pixel it walks all splats in drawing order (back to front) and paints each over what
-is there: ``C = (1 - a) C + a f``. It imports nothing from the renderer: the disc footprint and
-the body test are written again here from their definitions.
+is there: ``C = (1 - a) C + a f``. It imports nothing from the renderer: the segment splat's
+footprint (the round-capped segment from a particle to the next, its radius running linearly
+along it), the feature interpolation along the segment and the body test are written again here
+from their definitions.
 """
 
 import jax
@@ -14,17 +16,31 @@ def _step01(x):
     return x * x * (3.0 - 2.0 * x)
 
 
-def reference_composite(x, y, r, z, o, features, order, width, height, body_depth, body_cov, aa, zsoft):
-    """Per-pixel painter's loop. Returns (features (h, w, f) premultiplied, coverage (h, w))."""
+def reference_composite(x, y, dx, dy, r, dr, z, opacity, features, slopes, order, width, height, body_depth,
+                        body_cov, aa, zsoft, extrapolate):
+    """Per-pixel painter's loop. Splat i covers the pixels within r_i + u dr_i of the point
+    a_i + u d_i nearest them (u in [0, 1]); the first features take the value
+    ``features + clip(t, -extrapolate, 1 + extrapolate) * slopes`` at a pixel of axis
+    coordinate t. Returns (features (h, w, f) premultiplied, coverage (h, w))."""
     py, px = jnp.meshgrid(jnp.arange(height) + 0.5, jnp.arange(width) + 0.5, indexing="ij")
+    k = slopes.shape[1]
 
     def paint(carry, i):
         color, cover = carry
-        d2 = (px - x[i]) ** 2 + (py - y[i]) ** 2
-        disc = _step01((r[i] ** 2 - d2) / (2.0 * r[i] * aa) + 0.5)
+        ox, oy = px - x[i], py - y[i]
+        length2 = dx[i] ** 2 + dy[i] ** 2
+        t = jnp.where(length2 > 1e-4, (ox * dx[i] + oy * dy[i]) / jnp.maximum(length2, 1e-4), 0.0)
+        u = jnp.clip(t, 0.0, 1.0)
+        dist2 = (ox - u * dx[i]) ** 2 + (oy - u * dy[i]) ** 2
+        radius = r[i] + u * dr[i]
+        mean_radius = r[i] + 0.5 * dr[i]
+        cover_i = _step01((radius ** 2 - dist2) / (2.0 * mean_radius * aa) + 0.5)
         hidden = body_cov * _step01((z[i] - body_depth) / zsoft + 0.5)
-        a = o[i] * disc * (1.0 - hidden)
-        color = (1.0 - a)[..., None] * color + a[..., None] * features[i]
+        a = opacity * cover_i * (1.0 - hidden)
+        tf = jnp.clip(t, -extrapolate, 1.0 + extrapolate)
+        rest = jnp.broadcast_to(features[i, k:], tf.shape + (features.shape[1] - k,))
+        f = jnp.concatenate([features[i, :k] + tf[..., None] * slopes[i], rest], axis=-1)
+        color = (1.0 - a)[..., None] * color + a[..., None] * f
         cover = (1.0 - a) * cover + a
         return (color, cover), None
 

@@ -58,18 +58,17 @@ def test_merge_distance_cuts_groups():
 
 
 def test_highlight_layer_is_made_of_strips_and_linking_changes_it():
-    style = three_strands()
-    layout, hair, shading = build(style)
     camera = head_camera(SIZE, SIZE)
+    layout, hair, shading = build(three_strands())
     linked = Renderer(layout, SIZE, SIZE)(hair, shading, camera)
-    lone = Renderer(layout, SIZE, SIZE, link=False)(hair, shading, camera)
-    h1, h0 = np.asarray(linked.highlight), np.asarray(lone.highlight)
-    assert h1.max() > 0.9 and h0.max() > 0.9
-    assert np.abs(h1 - h0).sum() > 20.0
-    # Linked: one strip across the three strands; unlinked: three separate marks.
-    assert label(h1 > 0.5).max() == 1
-    assert label(h0 > 0.5).max() == 3
-    assert int(linked.stats["links"]) == 2 and int(lone.stats["links"]) == 0
+    layout, hair, shading = build(three_strands(link_distance=0.01))
+    apart = Renderer(layout, SIZE, SIZE)(hair, shading, camera)
+    h1, h0 = np.asarray(linked.highlight), np.asarray(apart.highlight)
+    # Linked: one strip across the three strands; too far apart to link: no strip, and a merged
+    # point alone is not drawn (the layer is made only of strips).
+    assert h1.max() > 0.9 and label(h1 > 0.5).max() == 1
+    assert h0.max() < 1e-3 and int(apart.stats["groups"]) == 3
+    assert int(linked.stats["links"]) == 2 and int(apart.stats["links"]) == 0
     # The strip spans the three strands horizontally: highlight columns cover most of the hair's.
     cols = np.nonzero(h1.max(axis=0) > 0.5)[0]
     hair_cols = np.nonzero(np.asarray(linked.coverage).max(axis=0) > 0.5)[0]

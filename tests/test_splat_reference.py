@@ -1,5 +1,5 @@
-"""The tiled compositor against the per-pixel reference, forward and by a random-cotangent VJP,
-on a real template at 64 x 64 with tiles filled to capacity."""
+"""The tiled compositor of segment splats against the per-pixel reference, forward and by a
+random-cotangent VJP, on a real template at 64 x 64 with tiles filled to capacity."""
 
 import dataclasses
 
@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 
 from diffhair import head_camera, particles
+from diffhair.model import segment_ends
 from diffhair.render import Renderer, Sharpness
-from diffhair.render.splat import Body, _disc_alpha_pullback, disc_alpha, project_splats
+from diffhair.constants import EXTRAPOLATE
+from diffhair.render.splat import Body, capsule_alpha, project_segments
 from diffhair.render.tiles import TileGrid, bin_to_tiles, splat
 
 from .reference import reference_composite
@@ -26,11 +28,13 @@ def scene(long_model):
     renderer = Renderer(layout, SIZE, SIZE)
     order = renderer.order(hair, camera)
     parts = particles(layout, hair)
-    items, lo, hi = project_splats(parts, camera, sharp.opacity, sharp.aa_px)
+    items, lo, hi = project_segments(parts, segment_ends(layout), camera, sharp.aa_px)
     body_cov, body_depth, _ = Body.maps(camera, layout.head_center, layout.head_radius, sharp.aa_px)
-    feats = jnp.asarray(np.random.default_rng(0).uniform(size=(layout.n_particles, 3)), jnp.float32)
+    rng = np.random.default_rng(0)
+    feats = jnp.asarray(rng.uniform(size=(layout.n_particles, 3)), jnp.float32)
+    slopes = jnp.asarray(rng.normal(scale=0.2, size=(layout.n_particles, 1)), jnp.float32)
     return dict(layout=layout, camera=camera, sharp=sharp, order=order, items=items, lo=lo, hi=hi,
-                body_cov=body_cov, body_depth=body_depth, feats=feats)
+                body_cov=body_cov, body_depth=body_depth, feats=feats, slopes=slopes)
 
 
 def _exact_bins(s, chunk):
@@ -49,25 +53,26 @@ def _exact_bins(s, chunk):
     return grid, bins, full_rows
 
 
-def _fast(s, grid, bins, items, feats):
+def _fast(s, grid, bins, items, feats, slopes):
     sharp = s["sharp"]
-    return splat(disc_alpha, items, feats, bins, grid, {"zbody": s["body_depth"], "body": s["body_cov"]},
-                 {"aa": sharp.aa_px, "zsoft": sharp.occlusion})
+    images, trans, _ = splat(capsule_alpha, items, feats, bins, grid, {"zbody": s["body_depth"], "body": s["body_cov"]},
+                             {"aa": sharp.aa_px, "zsoft": sharp.occlusion, "opacity": sharp.opacity}, slopes=slopes)
+    return images, trans
 
 
-def _slow(s, items, feats):
+def _slow(s, items, feats, slopes):
     sharp = s["sharp"]
-    color, cover = reference_composite(items["x"], items["y"], items["r"], items["z"], items["o"], feats,
-                                       jnp.asarray(s["order"]), SIZE, SIZE, s["body_depth"], s["body_cov"],
-                                       sharp.aa_px, sharp.occlusion)
+    color, cover = reference_composite(*(items[k] for k in ("x", "y", "dx", "dy", "r", "dr", "z")), sharp.opacity,
+                                       feats, slopes, jnp.asarray(s["order"]), SIZE, SIZE, s["body_depth"],
+                                       s["body_cov"], sharp.aa_px, sharp.occlusion, EXTRAPOLATE)
     return jnp.moveaxis(color, -1, 0), 1.0 - cover
 
 
 @pytest.mark.parametrize("chunk", [8, 256])
 def test_forward_matches_reference(scene, chunk):
     grid, bins, _ = _exact_bins(scene, chunk)
-    fast_c, fast_t = _fast(scene, grid, bins, scene["items"], scene["feats"])
-    slow_c, slow_t = _slow(scene, scene["items"], scene["feats"])
+    fast_c, fast_t = _fast(scene, grid, bins, scene["items"], scene["feats"], scene["slopes"])
+    slow_c, slow_t = _slow(scene, scene["items"], scene["feats"], scene["slopes"])
     assert float(jnp.mean(1 - slow_t)) > 0.2  # the template really covers the image
     np.testing.assert_allclose(np.asarray(fast_t), np.asarray(slow_t), atol=2e-5)
     np.testing.assert_allclose(np.asarray(fast_c), np.asarray(slow_c), atol=2e-5)
@@ -80,15 +85,40 @@ def test_vjp_matches_reference(scene):
     cot_t = jnp.asarray(rng.normal(size=(SIZE, SIZE)), jnp.float32)
 
     def grads(fn):
-        (c, t), pull = jax.vjp(lambda it, f: fn(it, f), scene["items"], scene["feats"])
+        (c, t), pull = jax.vjp(lambda it, f, sl: fn(it, f, sl), scene["items"], scene["feats"], scene["slopes"])
         return pull((cot_c, cot_t))
 
-    fast = grads(lambda it, f: _fast(scene, grid, bins, it, f))
-    slow = grads(lambda it, f: _slow(scene, it, f))
-    for key in ("x", "y", "r", "z", "o"):
+    fast = grads(lambda it, f, sl: _fast(scene, grid, bins, it, f, sl))
+    slow = grads(lambda it, f, sl: _slow(scene, it, f, sl))
+    for key in ("x", "y", "dx", "dy", "r", "dr", "z"):
         a, b = np.asarray(fast[0][key]), np.asarray(slow[0][key])
+        assert np.abs(b).max() > 1e-4, key  # the reference really depends on it
         np.testing.assert_allclose(a, b, atol=2e-3 * np.abs(b).max() + 1e-5, err_msg=key)
-    np.testing.assert_allclose(np.asarray(fast[1]), np.asarray(slow[1]), atol=1e-3 * np.abs(np.asarray(slow[1])).max())
+    for i in (1, 2):  # features, slopes
+        np.testing.assert_allclose(np.asarray(fast[i]), np.asarray(slow[i]), atol=1e-3 * np.abs(np.asarray(slow[i])).max())
+
+
+def test_vjp_reaches_the_pixel_maps_asked_for(scene):
+    """A per-pixel map named in ``grad_maps`` (the strips read the hair's depth so) gets its
+    cotangent; the others stay constants."""
+    grid, bins, _ = _exact_bins(scene, 8)
+    sharp = scene["sharp"]
+    cot_c = jnp.asarray(np.random.default_rng(3).normal(size=(3, SIZE, SIZE)), jnp.float32)
+
+    def fast(zbody):
+        images, trans, _ = splat(capsule_alpha, scene["items"], scene["feats"], bins, grid,
+                                 {"zbody": zbody, "body": scene["body_cov"]},
+                                 {"aa": sharp.aa_px, "zsoft": sharp.occlusion, "opacity": sharp.opacity},
+                                 slopes=scene["slopes"], grad_maps=("zbody",))
+        return jnp.sum(images * cot_c) + jnp.sum(trans)
+
+    def slow(zbody):
+        c, t = _slow(dict(scene, body_depth=zbody), scene["items"], scene["feats"], scene["slopes"])
+        return jnp.sum(c * cot_c) + jnp.sum(t)
+
+    want = np.asarray(jax.grad(slow)(scene["body_depth"]))
+    assert np.abs(want).max() > 1e-3  # the head does hide hair here
+    np.testing.assert_allclose(np.asarray(jax.grad(fast)(scene["body_depth"])), want, atol=2e-3 * np.abs(want).max())
 
 
 def test_hand_written_pullback_matches_autodiff(scene):
@@ -98,17 +128,20 @@ def test_hand_written_pullback_matches_autodiff(scene):
            "y": jnp.asarray(rng.uniform(20, 44, (m, p)), jnp.float32),
            "zbody": jnp.asarray(rng.uniform(7, 9, (m, p)), jnp.float32),
            "body": jnp.asarray(rng.uniform(0, 1, (m, p)), jnp.float32),
-           "aa": jnp.float32(2.0), "zsoft": jnp.float32(0.5)}
+           "aa": jnp.float32(2.0), "zsoft": jnp.float32(0.5), "opacity": jnp.float32(0.9)}
     item = {k: v[:m] for k, v in scene["items"].items()}
     item["x"] = jnp.asarray(rng.uniform(24, 40, m), jnp.float32)
     item["y"] = jnp.asarray(rng.uniform(24, 40, m), jnp.float32)
+    item["dx"] = jnp.asarray(rng.uniform(-6, 6, m), jnp.float32)
+    item["dy"] = jnp.asarray(rng.uniform(-6, 6, m), jnp.float32)
     item["z"] = jnp.asarray(rng.uniform(7.5, 8.5, m), jnp.float32)
-    g = jnp.asarray(rng.normal(size=(m, p)), jnp.float32)
-    alpha, pull = jax.vjp(lambda it: disc_alpha(it, pix), item)
-    alpha2, grads = _disc_alpha_pullback(item, pix, g)
-    np.testing.assert_allclose(np.asarray(alpha2), np.asarray(alpha), atol=1e-6)
-    for k, v in pull(g)[0].items():
-        np.testing.assert_allclose(np.asarray(grads[k]), np.asarray(v), rtol=1e-4, atol=1e-5, err_msg=k)
+    cot = (jnp.asarray(rng.normal(size=(m, p)), jnp.float32), jnp.asarray(rng.normal(size=(m, p)), jnp.float32))
+    want, pull = jax.vjp(lambda it: capsule_alpha(it, pix), item)
+    got, back = capsule_alpha.vjp(item, pix)
+    for a, b in zip(got, want):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-6)
+    for k, v in pull(cot)[0].items():
+        np.testing.assert_allclose(np.asarray(back(cot)[0][k]), np.asarray(v), rtol=1e-4, atol=1e-4, err_msg=k)
 
 
 def test_overflow_is_counted_and_warned(long_model):

@@ -28,12 +28,17 @@ def headless_context():
 
 
 def shader_source(name: str) -> str:
-    """A shader's GLSL with ``#include "file"`` lines replaced by that file (one level), and
-    ``FRAGMENT_SHADER`` defined in fragment shaders."""
+    """A shader's GLSL with ``#include "file"`` lines replaced by that file (one level), the
+    constants both renderers share (:func:`diffhair.constants.glsl_defines`) defined after
+    the version line, and ``FRAGMENT_SHADER`` defined in fragment shaders."""
+    from ..constants import glsl_defines
+
     lines = []
     for line in (_SHADERS / name).read_text().splitlines():
-        if line.startswith("#version") and name.endswith(".frag"):
-            lines += [line, "#define FRAGMENT_SHADER"]
+        if line.startswith("#version"):
+            lines += [line, glsl_defines().rstrip("\n")]
+            if name.endswith(".frag"):
+                lines.append("#define FRAGMENT_SHADER")
         elif line.startswith("#include "):
             lines.append((_SHADERS / line.split('"')[1]).read_text())
         else:

@@ -1,9 +1,10 @@
 """The real-time renderer: the paper's GPU pipeline on OpenGL 3.3 core through moderngl.
 
     body pass      the head sphere ray-cast per pixel: coverage, depth, N.L      body.frag
-    reference      instanced billboards in the paper's order, body depth test    reference.vert/.frag
-                   -> one RGBA32UI texel a pixel (reference_buffer.glsl)
-    strips         linked highlight strips with the zigzag texture array        strips.vert/.frag
+    reference      instanced segment splats in the paper's order, body depth     reference.vert/.frag
+                   test, N.L per pixel -> one RGBA32UI texel a pixel (the
+                   topmost strand and its fade, N.L, depth, coverages)           reference_buffer.glsl
+    strips         linked highlight strips, the zigzag computed per pixel        strips.vert/.frag
     composite      body; the diffuse pass (the hair ramp per pixel, deferred)   composite.frag,
                    and the outline pass (Sobel over the reference buffer) run   tones.glsl,
                    per pixel here; highlight; outlines                          outline.glsl
@@ -32,12 +33,13 @@ import numpy as np
 
 from ..camera import Camera
 from ..errors import DiffhairError
-from ..model import HairLayout, HairParams, Particles, ShadingParams, particles, root_fade
+from ..model import HairLayout, HairParams, Particles, ShadingParams, particles, root_fade, segment_ends
 from ..order import draw_order
+from ..constants import COVERAGE_CUT, ID_STEP, NEAR, STRIP_DEPTH_TOLERANCE, max_groups
 from ..render.highlight import link_groups, specular_groups, strip_segments
-from ..render.pipeline import _ID_STEP, Layers, Sharpness
+from ..render.pipeline import Layers, Sharpness
 from .context import headless_context, shader_source
-from .textures import RAMP_TEXELS, ZIGZAG_LAYERS, ZIGZAG_SIZE, ramp_texture_data, zigzag_texture_data
+from .textures import RAMP_TEXELS, ramp_texture_data
 
 #: The JAX renderer's hard settings, which the GL pipeline reproduces (and two of them as host
 #: floats: a JAX scalar in numpy arithmetic would turn it into JAX calls).
@@ -50,6 +52,8 @@ PAD = 1
 BYTES_PER_PIXEL = 2 * 16 + 16 + 4 + 1 + 4 + 4
 MAX_BUFFER_BYTES = 3 * 2**30
 _STRIP_KEYS = ("ax", "ay", "bx", "by", "nx", "ny", "hw", "zig", "j", "links", "o", "z")
+#: Per segment splat: start and end particle, their widths and N.L, the root fade, the strand.
+_SPLAT_FLOATS = 12
 
 
 @partial(jax.jit, static_argnums=3)
@@ -79,7 +83,7 @@ def content_rect(camera: Camera, positions: np.ndarray, widths: np.ndarray, head
     points = np.concatenate([np.asarray(positions, np.float64), cube]) - eye
     pc = points @ rot.T
     z = pc[:, 2]
-    if np.any(z <= 1e-3):
+    if np.any(z <= NEAR):
         return 0, 0, camera.width, camera.height
     uv = pc[:, :2] / z[:, None] * focal + principal
     reach = np.concatenate([0.5 * np.asarray(widths, np.float64) * np.sqrt(focal[0] * focal[1]) / z[:-8] + 0.5,
@@ -100,7 +104,7 @@ def head_footprint(camera: Camera, head_center, head_radius: float) -> tuple[flo
     focal, principal = np.asarray(camera.focal, np.float64), np.asarray(camera.principal, np.float64)
     hc = rot @ (np.asarray(head_center, np.float64) - eye)
     near = hc[2] - head_radius
-    if near <= 1e-3:
+    if near <= NEAR:
         return 0.0, 0.0, 1e30
     uv = hc[:2] / hc[2] * focal + principal
     reach = focal.max() * head_radius / near * (1.0 + np.hypot(*hc[:2]) / hc[2]) + AA_PX + 1.0
@@ -123,7 +127,7 @@ class GLRenderer:
         limit = int(self.ctx.info.get("GL_MAX_TEXTURE_SIZE", 16384))
         if max(self.width, self.height) + 2 * PAD > limit:
             raise DiffhairError(f"OpenGL: {self.width}x{self.height} is over this driver's {limit} px texture limit")
-        self.max_groups = max(64, 4 * layout.n_strands)
+        self.max_groups = max_groups(layout.n_strands)
         self.enabled = {"body": True, "diffuse": True, "highlight": True, "outline": True}
         #: Skip the body test for particles the head cannot hide, and particles it hides wholly
         #: (False: test every fragment; the same picture, slower).
@@ -161,31 +165,26 @@ class GLRenderer:
         self.ramp = ctx.texture((RAMP_TEXELS, 2), 4, dtype="f4")
         self.ramp.filter = (moderngl.NEAREST, moderngl.NEAREST)
         self.ramp.repeat_x = self.ramp.repeat_y = False
-        w, h = ZIGZAG_SIZE
-        self.zigzag = ctx.texture_array((w, h, ZIGZAG_LAYERS), 1, dtype="f1")
-        self.zigzag.filter = (moderngl.LINEAR, moderngl.LINEAR)
-        self.zigzag.repeat_x = self.zigzag.repeat_y = False
-        self._zig = None
 
         corners = np.array([[-1, -1], [1, -1], [-1, 1], [1, 1]], np.float32)
         unit = np.array([[0, 0], [1, 0], [0, 1], [1, 1]], np.float32)
-        self.particle_buffer = ctx.buffer(reserve=layout.n_particles * 10 * 4, dynamic=True)
+        self.particle_buffer = ctx.buffer(reserve=layout.n_particles * _SPLAT_FLOATS * 4, dynamic=True)
         self.strip_buffer = ctx.buffer(reserve=self.max_groups * 12 * 4, dynamic=True)
         self.vaos = {name: ctx.vertex_array(self.programs[name], []) for name in ("body", "outline", "diffuse", "composite")}
         self.vaos["reference"] = ctx.vertex_array(self.programs["reference"], [
             (ctx.buffer(corners.tobytes()), "2f", "corner"),
-            (self.particle_buffer, "3f 1f 4f 1f 1x4/i", "position", "width", "faded_id", "ndotl"),
+            (self.particle_buffer, "3f 3f 2f 2f 1f 1f/i", "start", "end", "widths", "ndotl", "fade", "strand"),
         ])
         self.vaos["strips"] = ctx.vertex_array(self.programs["strips"], [
             (ctx.buffer(unit.tobytes()), "2f", "corner"),
             (self.strip_buffer, "2f 2f 2f 1f 1f 1f 1f 1f 1f/i", "a", "b", "n", "hw", "zig", "rank", "links",
              "strength", "depth"),
         ])
-        # Static per particle: the strand identity faded towards the root (paper 3.3), and the
-        # scale of its signed bytes in the reference buffer.
-        ids = np.asarray(layout.ids, np.float64)[np.asarray(layout.strand)] / _ID_STEP
-        self._faded = (ids * np.asarray(root_fade(np.asarray(layout.t)))[:, None]).astype(np.float32)
-        self.id_range = float(max(np.abs(self._faded).max(initial=0.0), 1e-6))
+        # Static per particle: the next particle along its strand (its segment splat's end), its
+        # root fade (paper 3.3) and its strand.
+        self._next = np.asarray(segment_ends(layout))
+        self._fade = np.asarray(root_fade(np.asarray(layout.t)), np.float32)
+        self._strand = np.asarray(layout.strand, np.float32)
         self._parts_key = None
         self._shading = None  # the last frame's (its outline and diffuse layers are drawn on read)
         self._rect = (0, 0, self.width, self.height)
@@ -223,12 +222,14 @@ class GLRenderer:
         if int(dropped):
             warnings.warn(f"diffhair GL renderer: {int(dropped)} highlight groups past capacity "
                           f"{self.max_groups}", RuntimeWarning, stacklevel=2)
-        inst = np.empty((len(order), 10), np.float32)
-        inst[:, :3] = pos[order]
-        inst[:, 3] = widths[order]
-        inst[:, 4:8] = self._faded[order]
-        inst[:, 8] = np.asarray(ndotl)[order]
-        inst[:, 9] = 0.0
+        ndotl, end = np.asarray(ndotl), self._next[order]
+        inst = np.empty((len(order), _SPLAT_FLOATS), np.float32)
+        inst[:, 0:3] = pos[order]
+        inst[:, 3:6] = pos[end]
+        inst[:, 6], inst[:, 7] = widths[order], widths[end]
+        inst[:, 8], inst[:, 9] = ndotl[order], ndotl[end]
+        inst[:, 10] = self._fade[order]
+        inst[:, 11] = self._strand[order]
         self.particle_buffer.write(inst.tobytes())
         if len(segments):
             self.strip_buffer.write(segments.tobytes())
@@ -242,10 +243,6 @@ class GLRenderer:
 
     def _set_shading(self, shading: ShadingParams) -> None:
         self.ramp.write(ramp_texture_data(shading).tobytes())
-        zig = float(shading.zigzag)
-        if zig != self._zig:
-            self.zigzag.write(zigzag_texture_data(zig).tobytes())
-            self._zig = zig
 
     def _rect_uniform(self, grow: int = 0) -> tuple:
         """The content rectangle grown by ``grow`` pixels, in the clip space of the image
@@ -256,8 +253,7 @@ class GLRenderer:
         return 2.0 * x0 / w - 1.0, 1.0 - 2.0 * y1 / h, 2.0 * x1 / w - 1.0, 1.0 - 2.0 * y0 / h
 
     def _outline_uniforms(self, shading: ShadingParams) -> dict:
-        return {"id_range": self.id_range, "threshold": float(shading.outline_threshold),
-                "softness": OUTLINE_SOFTNESS}
+        return {"threshold": float(shading.outline_threshold), "softness": OUTLINE_SOFTNESS}
 
     def _draw(self, camera: Camera, shading: ShadingParams, center, n_particles: int, n_segments: int) -> None:
         import moderngl
@@ -289,15 +285,14 @@ class GLRenderer:
         self.vaos["body"].render(moderngl.TRIANGLE_STRIP, vertices=4)
 
         ctx.depth_func = "<"  # billboards at depth 0.5: the first drawn at a pixel stays
-        self._bind(p["reference"], padded, **head, id_range=self.id_range, cull=self.cull,
-                   textures={"body": t["body"]})
+        self._bind(p["reference"], padded, **head, cull=self.cull, textures={"body": t["body"]})
         self.fbos["reference"].use()
         self.vaos["reference"].render(moderngl.TRIANGLE_STRIP, vertices=4, instances=n_particles)
         ctx.disable(moderngl.DEPTH_TEST)
 
         if n_segments and self.enabled["highlight"]:
-            self._bind(p["strips"], cam, aa_px=AA_PX, ztol=0.25 * float(self.layout.head_radius),
-                       id_range=self.id_range, textures={"zigzag": self.zigzag, "reference": t["reference"]})
+            self._bind(p["strips"], cam, aa_px=AA_PX, ztol=STRIP_DEPTH_TOLERANCE * float(self.layout.head_radius),
+                       textures={"reference": t["reference"]})
             self.fbos["strips"].use()
             ctx.enable(moderngl.BLEND)
             ctx.blend_func = moderngl.ONE, moderngl.ONE_MINUS_SRC_COLOR  # 1 - (1 - a)(1 - b)
@@ -358,22 +353,25 @@ class GLRenderer:
         inside = np.zeros((self.height, self.width), bool)
         inside[y0:y1, x0:x1] = True
         ref = self._read("reference", 4, np.uint32)[PAD:-PAD, PAD:-PAD] * inside[..., None]
-        ids = (ref[..., 0:1].view(np.uint8).astype(np.int8).astype(np.float32)
-               .reshape(self.height, self.width, 4)) * np.float32(self.id_range / 127.0)
+        strand = (ref[..., 0] & 0xFFFF).astype(np.int64) - 1
+        fade = (ref[..., 0] >> 16).astype(np.float32) / 65535.0
         depth = ref[..., 2].view(np.float32)
         coverage = (ref[..., 3] & 0xFFFF).astype(np.float32) / 65535.0
         body = (ref[..., 3] >> 16).astype(np.float32) / 65535.0
+        # The JAX renderer's reference layer: the topmost strand's identity vector, faded.
+        ids = np.asarray(self.layout.ids, np.float32)[np.maximum(strand, 0)] / np.float32(ID_STEP)
+        ids *= (fade * coverage * (strand >= 0))[..., None]
         comp = self._read("composite", 4)
         hair = np.concatenate([comp[..., :3], coverage[..., None]], axis=-1)
         return Layers(composite=comp, hair=hair, coverage=coverage, outline=self._read("ink", 1)[..., 0],
                       highlight=self._read("highlight", 1)[..., 0] * coverage,
-                      diffuse=self._read("diffuse", 4)[..., :3], depth=np.where(coverage > 0.5, depth, 0.0),
+                      diffuse=self._read("diffuse", 4)[..., :3], depth=np.where(coverage > COVERAGE_CUT, depth, 0.0),
                       reference=np.concatenate([ids, coverage[..., None], body[..., None]], axis=-1),
-                      stats=dict(self.last_stats))
+                      strand=strand.astype(np.int32), stats=dict(self.last_stats))
 
     def release(self) -> None:
         for group in (self.vaos, self.fbos, self.textures, self.programs):
             for obj in group.values():
                 obj.release()
-        for obj in (self.ramp, self.zigzag, self.particle_buffer, self.strip_buffer, self.depth):
+        for obj in (self.ramp, self.particle_buffer, self.strip_buffer, self.depth):
             obj.release()

@@ -1,15 +1,18 @@
 """The paper's specular highlight (3.4.2): mark, merge, link, and draw zigzag strips.
 
 1. ``specular_groups``: the specular samples (a sparser copy of the particles) whose term passes
-   the threshold are marked; along each strand, links between consecutive marked samples
-   farther apart than ``merge_distance`` are cut, and each group is merged into one point (a
-   membership-weighted mean, so threshold, weight and shininess get gradients).
+   the threshold are marked, softly; along each strand, links between consecutive marked
+   samples farther apart than ``merge_distance`` are cut, and each group is merged into one
+   point (a membership-weighted mean, so threshold, weight and shininess get gradients, also
+   as samples enter and leave a group).
 2. ``link_groups``: each merged point links to the nearest merged point of its strand's right
-   neighbour within ``link_distance``; following the links gives the strips.
+   neighbour within ``link_distance`` (a point left alone, to the nearest free point of its left
+   neighbour); following the links gives the strips.
 3. ``strip_segments`` and ``zigzag_alpha``: each link becomes a screen-space segment of a
    triangle strip whose texture is a zigzag band, one pair of teeth per link, tapered to points
    at the strip's ends, so strips of any number of points are neither stretched nor squashed.
-   A merged point with no link is drawn as a short lone strip.
+   The highlight layer is made only of strips (SPEC 2): a merged point linked to nothing is not
+   drawn (a lone mark would blink on and off as the view turns).
 
 Group structure (which sample belongs to which group, which groups link) is discrete and taken
 from the current values without gradient; positions and strengths are differentiable.
@@ -27,9 +30,7 @@ from jaxtyping import Array, Bool, Float, Int
 from ..camera import Camera
 from ..model import HairLayout, Particles, ShadingParams, safe_normalize
 from .shade import smoothstep01, soft_membership, specular_term
-from .splat import FAR
-
-TEETH_PER_LINK = 2
+from ..constants import FAR, NEAR, STRIP_END_PX, TEETH_PER_LINK
 
 
 class Groups(NamedTuple):
@@ -52,13 +53,22 @@ class Links(NamedTuple):
 
 def specular_groups(layout: HairLayout, parts: Particles, shading: ShadingParams, softness,
                     max_groups: int) -> Groups:
+    """Mark the specular samples and merge each run of them along a strand into one point.
+
+    Membership is soft: m = a C1 smooth step of the specular term against the threshold,
+    ``softness`` wide and exactly 0 below it, so a sample enters and leaves a group smoothly (with
+    m and its derivative 0); the samples of m > 0 are marked. A group's point is the m-weighted
+    mean of its members and its strength 1 - prod(1 - m), so the threshold, weight and
+    shininess have gradients through samples entering and leaving; which samples form a group
+    (runs split where two marked samples lie ``merge_distance`` apart) is discrete.
+    """
     idx = layout.spec_index
     pos, normal, tangent = parts.position[idx], parts.normal[idx], parts.tangent[idx]
     spec = specular_term(normal, tangent, shading.light_direction, ks=shading.ks, weight=shading.weight,
                          shininess=shading.shininess)
-    member_weight = soft_membership(spec, shading.spec_threshold, softness)
     strand = jnp.asarray(layout.spec_strand)
-    marked = jax.lax.stop_gradient((spec > shading.spec_threshold) & (strand >= 0))
+    m = soft_membership(spec, shading.spec_threshold, softness) * (strand >= 0)
+    marked = jax.lax.stop_gradient(m > 0.0)
     first = jnp.concatenate([jnp.ones(1, bool), strand[1:] != strand[:-1]])
     step = jnp.linalg.norm(jax.lax.stop_gradient(pos - jnp.roll(pos, 1, axis=0)), axis=-1)
     marked_prev = jnp.roll(marked, 1)
@@ -67,32 +77,53 @@ def specular_groups(layout: HairLayout, parts: Particles, shading: ShadingParams
     member = marked & (gid < max_groups)
     seg = jnp.where(member, gid, max_groups)  # non-members go to a discarded extra segment
     n = max_groups + 1
-    w = member_weight * member
+    w = m * member
     wsum = jax.ops.segment_sum(w, seg, n)[:max_groups]
     count = jax.ops.segment_sum(member.astype(jnp.int32), seg, n)[:max_groups]
     valid = count > 0
-    safe = jnp.where(valid, wsum, 1.0)
+    safe = jnp.where(wsum > 0.0, wsum, 1.0)
     merged = jax.ops.segment_sum(w[:, None] * pos, seg, n)[:max_groups] / safe[:, None]
-    tips = jax.ops.segment_sum(-tangent * member[:, None], seg, n)[:max_groups]
+    tips = jax.ops.segment_sum(-tangent * w[:, None], seg, n)[:max_groups]
     tips = safe_normalize(tips, jnp.array([0.0, -1.0, 0.0], pos.dtype))
     g_strand = jax.ops.segment_max(jnp.where(member, strand, -1), seg, n)[:max_groups]
     g_strand = jnp.where(valid, g_strand, -1)
-    strength = jnp.where(valid, wsum / jnp.maximum(count, 1), 0.0)
+    # 1 - prod(1 - m) as a sum of logarithms (m is held under 1 there: a member of m = 1 makes the
+    # strength 1 to float precision).
+    log_miss = jax.ops.segment_sum(jnp.log1p(-jnp.minimum(w, 1.0 - 1e-6)), seg, n)[:max_groups]
+    strength = jnp.where(valid, 1.0 - jnp.exp(log_miss), 0.0)
     dropped = jnp.maximum(jnp.sum(start) - max_groups, 0)
     return Groups(merged, tips, strength, count, g_strand, valid, dropped.astype(jnp.int32), marked)
 
 
-def link_groups(layout: HairLayout, groups: Groups, link_distance, enabled: bool = True) -> Links:
+def link_groups(layout: HairLayout, groups: Groups, link_distance) -> Links:
+    """Link each merged point to the nearest point of its strand's right neighbour within
+    ``link_distance``; then each point still alone to the nearest point of its left neighbour
+    that links nowhere yet, so that a point a strip can reach is not left out (the highlight
+    layer is made only of strips; a point linked to nothing is not drawn)."""
     g = groups.position.shape[0]
-    right = jnp.asarray(layout.right)[jnp.maximum(groups.strand, 0)]
-    right = jnp.where(groups.valid, right, -2)
     p = jax.lax.stop_gradient(groups.position)
     dist = jnp.linalg.norm(p[:, None] - p[None, :], axis=-1)
-    cand = (groups.strand[None, :] == right[:, None]) & groups.valid[None, :] & (dist < link_distance)
-    cand = cand & enabled
+    near = groups.valid[:, None] & groups.valid[None, :] & (dist < link_distance)
+
+    def neighbour(side):
+        nb = jnp.asarray(side)[jnp.maximum(groups.strand, 0)]
+        return jnp.where(groups.valid, nb, -2)
+
+    cand = near & (groups.strand[None, :] == neighbour(layout.right)[:, None])
     succ = jnp.where(cand.any(axis=1), jnp.argmin(jnp.where(cand, dist, jnp.inf), axis=1), -1)
-    pred = jax.ops.segment_min(jnp.where(succ >= 0, jnp.arange(g), g), jnp.where(succ >= 0, succ, g), g + 1)[:g]
-    pred = jnp.where(pred < g, pred, -1)
+    pred = _predecessors(succ)
+    # Second pass: a point alone (no link either way) takes the nearest free point on its left.
+    alone = (succ < 0) & (pred < 0) & groups.valid
+    free = (succ < 0)
+    back = near & (groups.strand[None, :] == neighbour(layout.left)[:, None]) & alone[:, None] & free[None, :]
+    choice = jnp.where(back.any(axis=1), jnp.argmin(jnp.where(back, dist, jnp.inf), axis=1), -1)
+    # Of the alone points that chose one free point, the nearest wins it.
+    d_choice = jnp.where(choice >= 0, dist[jnp.arange(g), jnp.maximum(choice, 0)], jnp.inf)
+    best = jax.ops.segment_min(d_choice, jnp.where(choice >= 0, choice, g), g + 1)[:g]
+    wins = (choice >= 0) & (d_choice <= best[jnp.maximum(choice, 0)])
+    winner = jax.ops.segment_min(jnp.where(wins, jnp.arange(g), g), jnp.where(wins, choice, g), g + 1)[:g]
+    succ = jnp.where((succ < 0) & (winner < g), winner, succ)
+    pred = _predecessors(succ)
     rounds = int(np.ceil(np.log2(max(g, 2)))) + 1
 
     def rank_along(nxt):
@@ -106,37 +137,40 @@ def link_groups(layout: HairLayout, groups: Groups, link_distance, enabled: bool
     return Links(succ, pred, before, before + after + 1)
 
 
+def _predecessors(succ):
+    """The (lowest) group linking to each group, -1 for none."""
+    g = succ.shape[0]
+    pred = jax.ops.segment_min(jnp.where(succ >= 0, jnp.arange(g), g), jnp.where(succ >= 0, succ, g), g + 1)[:g]
+    return jnp.where(pred < g, pred, -1)
+
+
 def strip_segments(groups: Groups, links: Links, camera: Camera, shading: ShadingParams, aa_px):
-    """One drawable segment per group: its link to the right, a lone strip for an unlinked
-    point, nothing for the last point of a strip (drawn by the link before it)."""
+    """One drawable segment per group: its link to the right; nothing for a point that links to
+    nothing (the last point of a strip is drawn by the link before it, a point alone not at
+    all: the highlight layer is made only of strips)."""
     uv, z = camera.project(groups.position)
     tip_uv, _ = camera.project(groups.position + 0.1 * groups.tip_direction)
     tip2 = safe_normalize(tip_uv - uv, jnp.array([0.0, 1.0], uv.dtype))
     hw = 0.5 * shading.strip_width * camera.pixel_scale(z)
-    linked = links.succ >= 0
-    lone = groups.valid & ~linked & (links.pred < 0)
+    draw = groups.valid & (links.succ >= 0)
     s = jnp.maximum(links.succ, 0)
-    across = jnp.stack([-tip2[:, 1], tip2[:, 0]], axis=-1)  # screen perpendicular of the strand
-    half = hw[:, None] * across  # a lone mark: as long as the strip is wide
-    a = jnp.where(linked[:, None], uv, uv - half)
-    b = jnp.where(linked[:, None], uv[s], uv + half)
-    tip_mean = safe_normalize(jnp.where(linked[:, None], tip2 + tip2[s], tip2), tip2)
+    a, b = uv, uv[s]
+    tip_mean = safe_normalize(tip2 + tip2[s], tip2)
     d = b - a
     n = safe_normalize(jnp.stack([-d[:, 1], d[:, 0]], axis=-1), tip2)
     n = n * jnp.where(jnp.sum(n * tip_mean, axis=-1, keepdims=True) < 0, -1.0, 1.0)
-    draw = groups.valid & (linked | lone)
-    width = jnp.where(linked, 0.5 * (hw + hw[s]), hw)
-    strength = jnp.where(linked, 0.5 * (groups.strength + groups.strength[s]), groups.strength)
+    width = 0.5 * (hw + hw[s])
     items = {
         "ax": a[:, 0], "ay": a[:, 1], "bx": b[:, 0], "by": b[:, 1], "nx": n[:, 0], "ny": n[:, 1],
         "hw": width, "zig": jnp.broadcast_to(shading.zigzag, width.shape),
-        "j": jnp.where(linked, links.rank, 0).astype(uv.dtype),
-        "links": jnp.where(linked, links.length - 1, 1).astype(uv.dtype),
-        "o": jnp.where(draw, strength, 0.0),
-        "z": jnp.where(linked, 0.5 * (z + z[s]), z),
+        "j": links.rank.astype(uv.dtype),
+        "links": jnp.maximum(links.length - 1, 1).astype(uv.dtype),
+        # The product of its points' strengths: a segment fades out with either point.
+        "o": jnp.where(draw, groups.strength * groups.strength[s], 0.0),
+        "z": 0.5 * (z + z[s]),
     }
     reach = (width * (1.0 + shading.zigzag) + 2.0 * aa_px)[:, None]
-    ok = draw[:, None] & (items["z"] > 1e-3)[:, None]
+    ok = draw[:, None] & (items["z"] > NEAR)[:, None]
     lo = jnp.where(ok, jnp.minimum(a, b) - reach, FAR)
     hi = jnp.where(ok, jnp.maximum(a, b) + reach, -FAR)
     return items, lo, hi
@@ -146,7 +180,7 @@ def zigzag_alpha(item: dict, pix: dict) -> Float[Array, "a p"]:
     """Opacity of one strip segment: a band ``hw`` wide on the root side whose tip side has
     triangular teeth ``zig * hw`` deep, tapered to points at the strip's two ends, hidden where
     hair nearer than the strip covers the pixel."""
-    e = lambda k: item[k][:, None]  # noqa: E731
+    e = lambda k: item[k][..., None]  # noqa: E731
     dx, dy = e("bx") - e("ax"), e("by") - e("ay")
     length2 = jnp.maximum(dx * dx + dy * dy, 1e-6)
     length = jnp.sqrt(length2)
@@ -160,6 +194,6 @@ def zigzag_alpha(item: dict, pix: dict) -> Float[Array, "a p"]:
     tooth = 1.0 - jnp.abs(2.0 * (phase - jnp.floor(phase)) - 1.0)
     aa = pix["aa"]
     band = smoothstep01((v + thick) / aa + 0.5) * smoothstep01((thick * (1.0 + e("zig") * tooth) - v) / aa + 0.5)
-    along = smoothstep01((u * length + 0.5) / aa + 0.5) * smoothstep01(((1.0 - u) * length + 0.5) / aa + 0.5)
+    along = smoothstep01((u * length + STRIP_END_PX) / aa + 0.5) * smoothstep01(((1.0 - u) * length + STRIP_END_PX) / aa + 0.5)
     visible = smoothstep01((pix["zhair"] + pix["ztol"] - e("z")) / pix["zsoft"] + 0.5)
     return e("o") * band * along * visible

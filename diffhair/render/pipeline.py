@@ -21,21 +21,19 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
+from jaxtyping import Array, Float, Int
 
 from ..camera import Camera
 from ..errors import DiffhairError
-from ..model import HairLayout, HairParams, ShadingParams, particles, particles_jit, root_fade, simplex_vertices
+from ..model import (HairLayout, HairParams, ShadingParams, particles, particles_jit, root_fade, segment_ends,
+                     simplex_vertices)
 from ..order import draw_order
+from ..constants import COVERAGE_CUT, FAR, ID_STEP, STRIP_DEPTH_TOLERANCE, max_groups
 from .highlight import link_groups, specular_groups, strip_segments, zigzag_alpha
 from .outline import sobel_outline
 from .shade import toon_ramp
-from .splat import FAR, Body, disc_alpha, project_splats
-from .tiles import TileGrid, bin_to_tiles, splat
-
-#: Distance between two reference identities (simplex vertices); divides the id channels so that
-#: a strand-to-strand edge responds like a hair-to-background edge.
-_ID_STEP = float(np.linalg.norm(simplex_vertices()[0] - simplex_vertices()[1]))
+from .splat import Body, capsule_alpha, project_segments
+from .tiles import TILE, TileGrid, bin_to_tiles, splat
 
 
 class Sharpness(eqx.Module):
@@ -85,7 +83,6 @@ class RenderConfig:
     strip_max_tiles: int = 256
     strip_max_chunks: int = 4
     strip_span: int = 16
-    link: bool = True  # link merged points into strips (off: each is a lone highlight)
 
 
 class Layers(NamedTuple):
@@ -97,18 +94,21 @@ class Layers(NamedTuple):
     diffuse: Float[Array, "h w 3"]  # toon tones of the hair
     depth: Float[Array, "h w"]  # camera depth of the hair, 0 where none
     reference: Float[Array, "h w 6"]  # faded ids (4), hair coverage, visible body
+    strand: Int[Array, "h w"]  # the topmost strand at each pixel, -1 where none
     stats: dict
 
 
-def _splat_features(layout: HairLayout, parts, shading: ShadingParams, z) -> Float[Array, "n 6"]:
-    ids = jnp.asarray(layout.ids / _ID_STEP, parts.position.dtype)[jnp.asarray(layout.strand)]
+def _splat_features(layout: HairLayout, parts, shading: ShadingParams, nxt):
+    """Per segment splat: N.L and the faded strand identity (4); and the change of N.L along the
+    segment (N.L is interpolated per pixel, so tone boundaries are smooth curves)."""
+    ids = jnp.asarray(layout.ids / ID_STEP, parts.position.dtype)[jnp.asarray(layout.strand)]
     faded = ids * root_fade(parts.t)[:, None]
     ndotl = parts.normal @ shading.light_direction
-    return jnp.concatenate([faded, ndotl[:, None], z[:, None]], axis=1)
+    return jnp.concatenate([ndotl[:, None], faded], axis=1), (ndotl[nxt] - ndotl)[:, None]
 
 
 def _hair_bins(layout, config, parts, camera, sharp, order):
-    items, lo, hi = project_splats(parts, camera, sharp.opacity, sharp.aa_px)
+    items, lo, hi = project_segments(parts, jnp.asarray(segment_ends(layout)), camera, sharp.aa_px)
     front_to_back = jnp.asarray(order, jnp.int32)[::-1]
     bins = bin_to_tiles(lo, hi, front_to_back, TileGrid(config.width, config.height), chunk=config.chunk,
                         max_rows=config.max_rows, max_tiles=config.max_tiles, max_chunks=config.max_chunks,
@@ -118,13 +118,19 @@ def _hair_bins(layout, config, parts, camera, sharp, order):
 
 def _strip_bins(layout, config, parts, shading, camera, sharp):
     groups = specular_groups(layout, parts, shading, sharp.specular, config.max_groups)
-    links = link_groups(layout, groups, shading.link_distance, config.link)
+    links = link_groups(layout, groups, shading.link_distance)
     items, lo, hi = strip_segments(groups, links, camera, shading, sharp.aa_px)
     bins = bin_to_tiles(lo, hi, jnp.arange(config.max_groups, dtype=jnp.int32),
                         TileGrid(config.width, config.height), chunk=config.strip_chunk,
                         max_rows=config.strip_max_rows, max_tiles=config.strip_max_tiles,
                         max_chunks=config.strip_max_chunks, span=config.strip_span)
-    return groups, links, items, bins
+    return groups, links, items, bins, _tiles_spanned(lo, hi)
+
+
+def _tiles_spanned(lo, hi):
+    """The most tiles a footprint spans on either axis (its bounding box [lo, hi] in pixels)."""
+    ext = jnp.where(jnp.all(hi >= lo, axis=1), jnp.max(hi - lo, axis=1), 0.0)
+    return jnp.ceil(jnp.max(ext) / TILE).astype(jnp.int32) + 1
 
 
 def render_layers(layout: HairLayout, config: RenderConfig, hair: HairParams, shading: ShadingParams,
@@ -140,27 +146,35 @@ def render_layers(layout: HairLayout, config: RenderConfig, hair: HairParams, sh
 
     # Passes 1 and 2 share one composite: reference identities, N.L (deferred diffuse), depth.
     items, bins = _hair_bins(layout, config, parts, camera, sharp, order)
-    feats = _splat_features(layout, parts, shading, items["z"])
-    sums, trans = splat(disc_alpha, items, feats, bins, grid, {"zbody": body_depth, "body": body_cov},
-                        {"aa": sharp.aa_px, "zsoft": sharp.occlusion})
+    feats, slopes = _splat_features(layout, parts, shading, jnp.asarray(segment_ends(layout)))
+    sums, trans, top = splat(capsule_alpha, items, feats, bins, grid, {"zbody": body_depth, "body": body_cov},
+                             {"aa": sharp.aa_px, "zsoft": sharp.occlusion, "opacity": sharp.opacity},
+                             slopes=slopes, top=True)
     coverage = 1.0 - trans
     has = coverage > 1e-4
     inv = jnp.where(has, 1.0 / jnp.where(has, coverage, 1.0), 0.0)
-    ndotl = sums[4] * inv
-    depth = sums[5] * inv
+    ndotl = sums[0] * inv
+    # The depth layer is the topmost splat's: which splat is discrete, its depth differentiable.
+    depth = jnp.where(top >= 0, items["z"][jnp.maximum(top, 0)], 0.0)
     diffuse = toon_ramp(ndotl, shading.hair_thresholds, shading.hair_colors, sharp.ramp)
 
-    # Silhouettes: Sobel on the soft reference buffer.
+    # Silhouettes: Sobel on the soft reference buffer, with every strand boundary inked.
     body_visible = body_cov * (1.0 - coverage)
-    reference = jnp.concatenate([sums[:4], coverage[None], body_visible[None]], axis=0)  # (6, h, w)
-    ink = sobel_outline(reference, shading.outline_threshold, sharp.outline)
+    reference = jnp.concatenate([sums[1:5], coverage[None], body_visible[None]], axis=0)  # (6, h, w)
+    shown = jnp.maximum(top, 0)
+    strand = jnp.where(top >= 0, jnp.asarray(layout.strand)[shown], -1)
+    colours = jnp.argmax(jnp.asarray(layout.ids) @ jnp.asarray(simplex_vertices()).T, axis=1)
+    fade = jnp.where(top >= 0, root_fade(parts.t)[shown], 0.0) * coverage
+    ink = sobel_outline(reference, shading.outline_threshold, sharp.outline, strand,
+                        colours[jnp.maximum(strand, 0)], fade)
 
     # Pass 3: specular groups -> linked strips -> zigzag texture, on the hair only.
-    groups, links, s_items, s_bins = _strip_bins(layout, config, parts, shading, camera, sharp)
-    zhair = jax.lax.stop_gradient(jnp.where(coverage > 0.5, depth, FAR))
-    _, s_trans = splat(zigzag_alpha, s_items, jnp.ones((config.max_groups, 1), dtype), s_bins, grid,
-                       {"zhair": zhair}, {"aa": sharp.aa_px, "zsoft": sharp.occlusion,
-                                          "ztol": jnp.asarray(0.25 * layout.head_radius, dtype)})
+    groups, links, s_items, s_bins, _ = _strip_bins(layout, config, parts, shading, camera, sharp)
+    zhair = jnp.where(coverage > COVERAGE_CUT, depth, FAR)
+    _, s_trans, _ = splat(zigzag_alpha, s_items, jnp.ones((config.max_groups, 1), dtype), s_bins, grid,
+                          {"zhair": zhair}, {"aa": sharp.aa_px, "zsoft": sharp.occlusion,
+                                             "ztol": jnp.asarray(STRIP_DEPTH_TOLERANCE * layout.head_radius, dtype)},
+                          grad_maps=("zhair",))
     highlight = (1.0 - s_trans) * coverage
 
     # Composite, premultiplied: body, hair diffuse, highlight strips, outlines on top.
@@ -182,7 +196,8 @@ def render_layers(layout: HairLayout, config: RenderConfig, hair: HairParams, sh
         "dropped_strip_tiles": s_bins.dropped_tiles, "dropped_groups": groups.dropped,
         "groups": jnp.sum(groups.valid), "links": jnp.sum(links.succ >= 0),
     }
-    return Layers(comp, hair_layer, coverage, ink, highlight, diffuse, depth, jnp.moveaxis(reference, 0, -1), stats)
+    return Layers(comp, hair_layer, coverage, ink, highlight, diffuse, depth, jnp.moveaxis(reference, 0, -1),
+                  strand, stats)
 
 
 def probe_sizes(layout: HairLayout, config: RenderConfig, hair: HairParams, shading: ShadingParams,
@@ -190,11 +205,11 @@ def probe_sizes(layout: HairLayout, config: RenderConfig, hair: HairParams, shad
     """The static sizes one view needs (binning only, no compositing)."""
     parts = particles(layout, hair)
     _, bins = _hair_bins(layout, config, parts, camera, sharp, order)
-    groups, _, _, s_bins = _strip_bins(layout, config, parts, shading, camera, sharp)
+    groups, _, _, s_bins, strip_span = _strip_bins(layout, config, parts, shading, camera, sharp)
     return {"rows": bins.rows_used, "tiles": bins.active, "max_count": bins.max_count,
             "clipped": bins.clipped_items, "groups": jnp.sum(groups.valid) + groups.dropped,
             "strip_rows": s_bins.rows_used, "strip_tiles": s_bins.active, "strip_max_count": s_bins.max_count,
-            "strip_clipped": s_bins.clipped_items}
+            "strip_clipped": s_bins.clipped_items, "strip_span": strip_span}
 
 
 def _tile_pixels(grid: TileGrid, tiles, dtype) -> dict:
@@ -240,13 +255,13 @@ class Renderer:
     ``grow=False`` (or a given config) it warns instead."""
 
     def __init__(self, layout: HairLayout, width: int, height: int, *, config: RenderConfig | None = None,
-                 link: bool = True, grow: bool | None = None):
+                 grow: bool | None = None):
         if width * height > MAX_PIXELS:
             raise DiffhairError(f"JAX renderer: {width}x{height} is over its {MAX_PIXELS:,} pixel limit (about "
                                 f"{MAX_PIXELS * BYTES_PER_PIXEL / 2**30:.0f} GiB at that size); render smaller, or "
                                 f"with --backend gl")
         self.layout = layout
-        self.config = config or RenderConfig(width, height, link=link)
+        self.config = config or RenderConfig(width, height)
         self._planned = config is not None
         self.grow = (config is None) if grow is None else grow
         self._render = _render_jit
@@ -268,8 +283,9 @@ class Renderer:
         n_tiles = TileGrid(c.width, c.height).n_tiles
         roomy = replace(c, max_rows=1, max_tiles=n_tiles, max_chunks=-(-self.layout.n_particles // c.chunk),
                         span=max(c.span, self._span_needed(hair, camera, sharp)),
-                        max_groups=max(64, 4 * self.layout.n_strands), strip_max_rows=1, strip_max_tiles=n_tiles,
-                        strip_max_chunks=-(-max(64, 4 * self.layout.n_strands) // c.strip_chunk))
+                        strip_span=max(c.strip_span, TileGrid(c.width, c.height).nx, TileGrid(c.width, c.height).ny),
+                        max_groups=max_groups(self.layout.n_strands), strip_max_rows=1, strip_max_tiles=n_tiles,
+                        strip_max_chunks=-(-max_groups(self.layout.n_strands) // c.strip_chunk))
         st = {k: int(v) for k, v in self._probe(self.layout, roomy, hair, shading, camera, sharp,
                                           self.order(hair, camera)).items()}
         up = lambda x, m=1: int(m * math.ceil(max(x, 1) * headroom / m))  # noqa: E731
@@ -277,7 +293,8 @@ class Renderer:
                        max_chunks=-(-up(st["max_count"]) // c.chunk), span=roomy.span + 1,
                        max_groups=up(st["groups"], 16), strip_max_rows=up(st["strip_rows"], 8),
                        strip_max_tiles=min(up(st["strip_tiles"], 8), n_tiles),
-                       strip_max_chunks=-(-up(st["strip_max_count"]) // c.strip_chunk))
+                       strip_max_chunks=-(-up(st["strip_max_count"]) // c.strip_chunk),
+                       strip_span=max(c.strip_span, st["strip_span"] + 1))
 
     def plan_views(self, views, sharp: Sharpness) -> RenderConfig:
         """Fix the static sizes to cover every (hair, shading, camera) in ``views`` before the
@@ -291,10 +308,10 @@ class Renderer:
 
     def _span_needed(self, hair, camera, sharp) -> int:
         parts = self._particles(self.layout, hair)
-        _, lo, hi = project_splats(parts, camera, sharp.opacity, sharp.aa_px)
+        _, lo, hi = project_segments(parts, segment_ends(self.layout), camera, sharp.aa_px)
         ext = np.asarray(hi - lo)
         ext = ext[np.all(ext > 0, axis=1)]
-        return int(np.ceil(ext.max() / 8.0)) + 1 if len(ext) else 2
+        return int(np.ceil(ext.max() / TILE)) + 1 if len(ext) else 2
 
     def __call__(self, hair: HairParams, shading: ShadingParams, camera: Camera,
                  sharp: Sharpness | None = None, order: np.ndarray | None = None) -> Layers:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
@@ -42,5 +41,7 @@ def specular_term(normal, tangent, light_dir, *, ks, weight, shininess) -> Float
 
 
 def soft_membership(spec, threshold, softness):
-    """Smooth 'passes the threshold' in [0, 1], so threshold, weight and shininess get gradients."""
-    return jax.nn.sigmoid((spec - threshold) / softness)
+    """Smooth 'passes the threshold' in [0, 1]: a C1 step ``softness`` wide centred on the
+    threshold, exactly 0 below it and 1 above, so threshold, weight and shininess get gradients
+    and a sample's membership starts and ends with slope 0."""
+    return smoothstep01((spec - threshold) / softness + 0.5)

@@ -1,29 +1,26 @@
-"""Tiled soft-splat compositing with bounded memory.
-
-Three primitives:
+"""Tiles with bounded memory: which splats reach which 8x8 pixels, and whole images from them.
 
 * :func:`bin_to_tiles` assigns items (splat or strip footprints, given as pixel bounding boxes)
   to 8x8-pixel tiles, front-most first, and cuts each tile's list into fixed-size chunks. It
   works like gsplat's intersection sort: each item emits at most ``span x span`` (tile, item)
   keys and one sort groups them by tile, so memory is O(items * span^2 + rows * chunk * 64),
   never items x pixels. Whatever the static sizes cannot hold is counted, never lost silently.
-* :func:`composite` blends each tile's list front to back (``C += T a f``, ``T *= 1 - a``) as a
-  ``lax.scan`` over list slots, with a hand-written backward pass: a second scan from the back
-  that carries the colour composited behind each slot, so the gradient needs no division by
-  ``1 - a`` and no stored per-pair alpha.
-* :func:`splat` runs the compositor over the chunks and joins each tile's chunks into images.
+* :func:`splat` blends each chunk with :func:`~diffhair.render.composite.composite` and joins
+  each tile's chunks into images (:func:`join_chunks`, :func:`join_top`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import partial
-from typing import Callable, NamedTuple
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
+
+from .composite import AlphaFn, composite, top_weight_item
 
 TILE = 8
 
@@ -155,20 +152,28 @@ def bin_to_tiles(lo: Float[Array, "n 2"], hi: Float[Array, "n 2"], front_to_back
                 i32(jnp.sum(count)), i32(rows_used), i32(active))
 
 
-def splat(alpha_fn: "AlphaFn", items: dict, features: Float[Array, "n f"], bins: Bins, grid: TileGrid,
-          maps: dict, consts: dict) -> tuple[Float[Array, "f h w"], Float[Array, "h w"]]:
-    """Blend every tile's items into full images: premultiplied feature sums (f, h, w) and the
-    transmittance left (h, w). ``maps`` are per-pixel constant images (h, w) that ``alpha_fn``
-    reads by name, ``consts`` scalar constants."""
+def splat(alpha_fn: AlphaFn, items: dict, features: Float[Array, "n f"], bins: Bins, grid: TileGrid,
+          maps: dict, consts: dict, slopes: Float[Array, "n k"] | None = None,
+          top: bool = False, grad_maps: tuple[str, ...] = ()) -> tuple[Float[Array, "f h w"], Float[Array, "h w"], Int[Array, "h w"] | None]:
+    """Blend every tile's items into full images: premultiplied feature sums (f, h, w), the
+    transmittance left (h, w) and, with ``top``, the item of the largest weight at each pixel
+    (-1 where none; no gradient). ``maps`` are per-pixel images (h, w) that ``alpha_fn`` reads
+    by name, constants but for those named in ``grad_maps``; ``consts`` are scalar constants;
+    with ``slopes`` the first k features are interpolated per pixel (see :func:`composite`)."""
     x, y = grid.tile_pixels(bins.row_tile)
     dtype = features.dtype
     pix = {"x": x.astype(dtype), "y": y.astype(dtype)}
     pix.update({k: grid.gather(v, bins.row_tile) for k, v in maps.items()})
     pix.update(consts)
-    color, trans = composite(alpha_fn, items, features, bins.row_items, pix)  # (f, m, p), (m, p)
-    c_tile, t_tile = join_chunks(jnp.moveaxis(color, 1, 0), trans, bins.tile_rows, bins.row_tile_slot)
+    out = composite(alpha_fn, items, features, bins.row_items, pix, slopes=slopes, top=top, pixel_grads=grad_maps)
+    color, trans = out[:2]  # (m, f, p), (m, p)
+    c_tile, t_tile = join_chunks(color, trans, bins.tile_rows, bins.row_tile_slot)
     images = jnp.stack([grid.scatter(c_tile[:, i], bins.tiles, 0.0) for i in range(c_tile.shape[1])])
-    return images, grid.scatter(t_tile, bins.tiles, 1.0)
+    top_image = None
+    if top:
+        best = join_top(out[2], trans, bins.tile_rows)
+        top_image = grid.scatter(best, bins.tiles, -1)
+    return images, grid.scatter(t_tile, bins.tiles, 1.0), top_image
 
 
 @jax.custom_vjp
@@ -226,98 +231,20 @@ def _join_bwd(res, cot):
 join_chunks.defvjp(_join_fwd, _join_bwd)
 
 
-AlphaFn = Callable[[dict, dict], Float[Array, "a p"]]
-
-
-def _gather_slots(items: dict, features, lists):
-    idx = jnp.maximum(lists, 0).T  # (k, a)
-    valid = (lists >= 0).T
-    g = jax.tree_util.tree_map(lambda x: x[idx], items)
-    # Channels first: XLA on the CPU vectorises (f, a, p) planes far better than a minor axis of 6.
-    return g, jnp.transpose(features[idx], (0, 2, 1)), valid
-
-
-@partial(jax.custom_vjp, nondiff_argnums=(0,))
-def _composite(alpha_fn, items, features, lists, pixels):
-    return _forward_scan(alpha_fn, items, features, lists, pixels, keep=False)[:2]
-
-
-def composite(alpha_fn: AlphaFn, items: dict, features: Float[Array, "n f"], lists: Int[Array, "a k"],
-              pixels: dict) -> tuple[Float[Array, "f a p"], Float[Array, "a p"]]:
-    """Front-to-back composite of each tile's list.
-
-    ``alpha_fn(item, pixels)`` gives the opacity of one list slot over all tiles' pixels, from
-    ``item`` (each leaf of ``items`` gathered to shape (a, ...)) and per-tile pixel constants.
-    It may carry a hand-written ``alpha_fn.pullback(item, pixels, g_alpha) -> (alpha, g_item)``
-    for the backward pass; otherwise ``jax.vjp`` differentiates it.
-    Returns the premultiplied feature sums, channels first (f, a, p), and the transmittance left
-    (a, p), so coverage is ``1 - T``. Differentiable in ``items`` and ``features``; ``pixels``
-    are constants.
-    """
-    return _composite(alpha_fn, items, features, lists, pixels)
-
-
-def _composite_fwd(alpha_fn, items, features, lists, pixels):
-    color, trans, trans_before = _forward_scan(alpha_fn, items, features, lists, pixels, keep=True)
-    return (color, trans), (items, features, lists, pixels, trans_before)
-
-
-def _forward_scan(alpha_fn, items, features, lists, pixels, keep: bool):
-    """The blend; with ``keep`` it also stacks each slot's incoming transmittance for the
-    backward pass (bounded: capacity x tiles x 64 floats)."""
-    a, p = lists.shape[0], pixels["x"].shape[1]
-    f = features.shape[1]
-    slots, feats, valid = _gather_slots(items, features, lists)
-
-    def step(carry, xs):
-        trans, color = carry
-        item, feat, ok = xs
-        alpha = jnp.where(ok[:, None], alpha_fn(item, pixels), 0.0)
-        weight = trans * alpha
-        color = color + weight[None] * feat[:, :, None]
-        return (trans - weight, color), (trans if keep else None)
-
-    dtype = features.dtype
-    init = (jnp.ones((a, p), dtype), jnp.zeros((f, a, p), dtype))
-    (trans, color), trans_before = jax.lax.scan(step, init, (slots, feats, valid))
-    return color, trans, trans_before
-
-
-def _composite_bwd(alpha_fn, res, cot):
-    items, features, lists, pixels, trans_before = res
-    g_color, g_trans = cot
-    slots, feats, valid = _gather_slots(items, features, lists)
-
-    # behind: the cotangent-weighted colour composited behind the current slot, starting with
-    # the transmittance's own cotangent (the background). d out / d alpha_k = T_k (e_k - behind_k).
-    pullback = getattr(alpha_fn, "pullback", None)
-
-    def step(behind, xs):
-        item, feat, ok, trans = xs
-        e = jnp.sum(g_color * feat[:, :, None], axis=0)
-        if pullback is None:
-            alpha, pull = jax.vjp(lambda it: alpha_fn(it, pixels), item)
-            alpha = jnp.where(ok[:, None], alpha, 0.0)
-            g_alpha = jnp.where(ok[:, None], trans * (e - behind), 0.0)
-            (g_item,) = pull(g_alpha)
-        else:  # a hand-written alpha'; masked slots get g_alpha = 0 and so no gradient
-            alpha, g_item = pullback(item, pixels, trans * (e - behind))
-            alpha = jnp.where(ok[:, None], alpha, 0.0)
-        g_feat = jnp.sum((trans * alpha)[None] * g_color, axis=2)  # (f, a)
-        return alpha * e + (1.0 - alpha) * behind, (g_item, g_feat)
-
-    _, (g_slots, g_feats) = jax.lax.scan(step, g_trans, (slots, feats, valid, trans_before), reverse=True)
-    idx = jnp.maximum(lists, 0).T
-    vmask = valid.astype(features.dtype)
-
-    def scatter(x, g):
-        m = vmask.reshape(vmask.shape + (1,) * (g.ndim - 2))
-        return jnp.zeros_like(x).at[idx].add(g * m)
-
-    g_items = jax.tree_util.tree_map(scatter, items, g_slots)
-    g_features = scatter(features, jnp.transpose(g_feats, (0, 2, 1)))
-    g_pixels = jax.tree_util.tree_map(jnp.zeros_like, pixels)
-    return g_items, g_features, None, g_pixels
-
-
-_composite.defvjp(_composite_fwd, _composite_bwd)
+def join_top(keys: Int[Array, "m p"], trans: Float[Array, "m p"], tile_rows: Int[Array, "a j"]) -> Int[Array, "a p"]:
+    """Each tile's item of the largest weight over its chunks (-1 for none): a chunk's weights
+    are relative to its own start, so they are scaled by the transmittance in front of it."""
+    trans = jax.lax.stop_gradient(trans)
+    rows = jnp.maximum(tile_rows, 0)
+    has = tile_rows >= 0
+    prefix = jnp.ones(rows.shape[:1] + trans.shape[1:], trans.dtype)
+    w = jnp.zeros_like(prefix)
+    item = jnp.full(prefix.shape, -1, jnp.int32)
+    for j in range(rows.shape[1]):
+        weight, best = top_weight_item(keys[rows[:, j]])
+        cand = jnp.where(has[:, j, None], prefix * weight.astype(trans.dtype), 0.0)
+        take = cand > w
+        w = jnp.where(take, cand, w)
+        item = jnp.where(take, best, item)
+        prefix = prefix * jnp.where(has[:, j, None], trans[rows[:, j]], 1.0)
+    return item

@@ -11,7 +11,6 @@ uniform sampler2D body;
 uniform usampler2D reference;
 uniform sampler2D ramp;
 uniform sampler2D highlight;
-uniform float id_range;
 uniform float threshold;
 uniform float softness;
 uniform vec3 spec_color;
@@ -22,11 +21,11 @@ out vec4 composite;
 void main() {
     ivec2 q = ivec2(gl_FragCoord.xy) + PAD;  // this pixel in the padded body and reference targets
     vec4 b = texelFetch(body, q, 0);
-    Reference r = unpack_reference(texelFetch(reference, q, 0), id_range);
+    Reference r = unpack_reference(texelFetch(reference, q, 0));
     float cov = r.coverage;
     vec3 tone = hair_tone(ramp, passes.x ? r.ndotl : 1.0);  // without the diffuse pass: flat
     float hl = passes.y ? texelFetch(highlight, ivec2(gl_FragCoord.xy), 0).r * cov : 0.0;
-    float k = passes.z ? outline_ink(reference, q, id_range, threshold, softness) : 0.0;
+    float k = passes.z ? outline_ink(reference, q, threshold, softness) : 0.0;
     vec3 rgb = skin_tone(ramp, b.z) * b.x;
     float a = b.x;
     rgb = tone * cov + rgb * (1.0 - cov);       a = cov + a * (1.0 - cov);

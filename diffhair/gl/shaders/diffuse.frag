@@ -8,10 +8,9 @@
 #include "tones.glsl"
 uniform usampler2D reference;
 uniform sampler2D ramp;
-uniform float id_range;
 out vec4 diffuse;
 
 void main() {
-    Reference r = unpack_reference(texelFetch(reference, ivec2(gl_FragCoord.xy) + PAD, 0), id_range);
+    Reference r = unpack_reference(texelFetch(reference, ivec2(gl_FragCoord.xy) + PAD, 0));
     diffuse = vec4(hair_tone(ramp, r.ndotl) * r.coverage, r.coverage);
 }

@@ -4,11 +4,10 @@
 #include "reference_buffer.glsl"
 #include "outline.glsl"
 uniform usampler2D reference;
-uniform float id_range;
 uniform float threshold;
 uniform float softness;
 out float ink;
 
 void main() {
-    ink = outline_ink(reference, ivec2(gl_FragCoord.xy) + PAD, id_range, threshold, softness);
+    ink = outline_ink(reference, ivec2(gl_FragCoord.xy) + PAD, threshold, softness);
 }

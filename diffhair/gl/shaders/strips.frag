@@ -1,12 +1,12 @@
 #version 330 core
-// The zigzag texture along a strip: layer k of the array has the teeth of a strip of k + 1
-// links, so a strip of any length is neither stretched nor squashed. Hidden where hair nearer
-// than the strip covers the pixel. Blended as 1 - prod(1 - alpha).
+// The zigzag highlight along a strip (diffhair.render.highlight.zigzag_alpha, the same formula):
+// a band on the root side with TEETH_PER_LINK triangular teeth per link on the tip side, tapered
+// to points at the strip's two ends. The teeth run per link, so a strip of any number of links
+// is neither stretched nor squashed. Hidden where hair nearer than the strip covers the pixel.
+// Blended as 1 - prod(1 - alpha).
 #include "common.glsl"
 #include "reference_buffer.glsl"
-uniform sampler2DArray zigzag;  // x: position along the whole strip, y: across in half widths
 uniform usampler2D reference;
-uniform float id_range;
 uniform float aa_px;
 uniform float ztol;
 in vec2 pixel;
@@ -26,14 +26,14 @@ void main() {
     float u = dot(r, d) / len2;
     float v = dot(r, v_n);
     float hw = v_strip.x, zig = v_strip.y, rank = v_strip.z, links = v_strip.w;
-    float s = (rank + clamp(u, 0.0, 1.0)) / links;
-    float layers = float(textureSize(zigzag, 0).z);
-    float layer = min(links, layers) - 1.0;
-    float y = (v / hw + 1.0) / (2.0 + zig);
-    float band = (y < 0.0 || y > 1.0) ? 0.0 : texture(zigzag, vec3(s, y, layer)).r;
-    float ends = smoothstep01((u * len + 0.5) / aa_px + 0.5) * smoothstep01(((1.0 - u) * len + 0.5) / aa_px + 0.5);
-    Reference hair = unpack_reference(texelFetch(reference, ivec2(gl_FragCoord.xy) + PAD, 0), id_range);
-    float zhair = hair.coverage > 0.5 ? hair.depth : 1.0e6;
+    float s = (rank + clamp(u, 0.0, 1.0)) / links;  // position along the whole strip, 0..1
+    float thick = hw * sqrt(clamp(4.0 * s * (1.0 - s), 0.0, 1.0) + 1e-6);
+    float phase = u * TEETH_PER_LINK;
+    float tooth = 1.0 - abs(2.0 * (phase - floor(phase)) - 1.0);
+    float band = smoothstep01((v + thick) / aa_px + 0.5) * smoothstep01((thick * (1.0 + zig * tooth) - v) / aa_px + 0.5);
+    float ends = smoothstep01((u * len + STRIP_END_PX) / aa_px + 0.5) * smoothstep01(((1.0 - u) * len + STRIP_END_PX) / aa_px + 0.5);
+    Reference hair = unpack_reference(texelFetch(reference, ivec2(gl_FragCoord.xy) + PAD, 0));
+    float zhair = hair.coverage > COVERAGE_CUT ? hair.depth : FAR;
     float visible = zhair + ztol > v_shade.y ? 1.0 : 0.0;
     alpha = v_shade.x * band * ends * visible;
 }

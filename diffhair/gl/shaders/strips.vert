@@ -25,7 +25,7 @@ void main() {
     vec2 d = b - a;
     float len = length(d);
     vec2 along = len > 1e-6 ? d / len : vec2(-n.y, n.x);
-    float m = 0.5 + 2.0 * aa_px;
+    float m = STRIP_END_PX + 2.0 * aa_px;
     vec2 p0 = a - along * m, p1 = b + along * m;
     float lo = -hw - m, hi = hw * (1.0 + zig) + m;
     pixel = mix(p0, p1, corner.x) + n * mix(lo, hi, corner.y);
