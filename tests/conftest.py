@@ -4,6 +4,10 @@ import tempfile
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # One compile cache for the session and the CLI runs it starts (fits share compiled steps).
 os.environ.setdefault("DIFFHAIR_CACHE", tempfile.mkdtemp(prefix="diffhair-test-xla-"))
+# A size limit turns on JAX's file lock round the cache's reads and writes (it needs filelock):
+# without it a worker can read an entry another process is still writing, and XLA aborts.
+# Set in the environment, so the CLI runs the tests start lock it too.
+os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(16 << 30))
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
