@@ -16,15 +16,21 @@ from .test_highlight import three_strands
 SIZE = 40
 
 
+def _scene():
+    """The three-strand style in float64 at fitting sharpness, planned and ordered for its view
+    (call under ``enable_x64``)."""
+    layout, hair, shading = build(three_strands(), dtype=jnp.float64)
+    camera = head_camera(SIZE, SIZE, dtype=jnp.float64)
+    sharp = Sharpness.soft(jnp.float64)
+    renderer = Renderer(layout, SIZE, SIZE)
+    renderer(hair, shading, camera, sharp)
+    return layout, hair, shading, camera, sharp, renderer, renderer.order(hair, camera)
+
+
 @pytest.fixture(scope="module")
 def setup():
     with enable_x64():
-        layout, hair, shading = build(three_strands(), dtype=jnp.float64)
-        camera = head_camera(SIZE, SIZE, dtype=jnp.float64)
-        sharp = Sharpness.soft(jnp.float64)
-        renderer = Renderer(layout, SIZE, SIZE)
-        renderer(hair, shading, camera, sharp)
-        order = renderer.order(hair, camera)
+        layout, hair, shading, camera, sharp, renderer, order = _scene()
         rng = np.random.default_rng(0)
         w = {k: jnp.asarray(rng.normal(size=(SIZE, SIZE) + extra)) for k, extra in
              (("composite", (4,)), ("highlight", ()), ("outline", ()))}
@@ -77,12 +83,7 @@ def test_a_sample_enters_its_highlight_group_smoothly():
     from diffhair.render.shade import specular_term
 
     with enable_x64():
-        layout, hair, shading = build(three_strands(), dtype=jnp.float64)
-        camera = head_camera(SIZE, SIZE, dtype=jnp.float64)
-        sharp = Sharpness.soft(jnp.float64)
-        renderer = Renderer(layout, SIZE, SIZE)
-        renderer(hair, shading, camera, sharp)
-        order = renderer.order(hair, camera)
+        layout, hair, shading, camera, sharp, renderer, order = _scene()
         parts = particles(layout, hair)
         idx = layout.spec_index
         spec = np.asarray(specular_term(parts.normal[idx], parts.tangent[idx], shading.light_direction,
