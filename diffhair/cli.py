@@ -65,15 +65,20 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--out", required=True, metavar="FILE.glb")
 
     f = sub.add_parser("fit", help="fit a hairstyle to a drawing")
-    f.add_argument("drawing", metavar="DRAWING", help="PNG, JPEG or WebP: a cel drawing or line art")
+    f.add_argument("drawing", metavar="DRAWING", help=DRAWING_HELP)
     _fit_arguments(f)
-    f.add_argument("--mode", choices=("color", "lines"), default="color",
-                   help="color: a cel drawing (tones, highlight, lines); lines: line art only")
-    f.add_argument("--head-box", metavar="X0,Y0,X1,Y1",
-                   help="pixel box of the head circle in the drawing (default: centred, 40%% of the shorter "
-                        "side, its centre at 45%% of the height)")
+    _drawing_arguments(f)
+    f.add_argument("--hair-mask", metavar="MASK.png",
+                   help="your own hair mask (8-bit grey, the drawing's size, white = hair) instead of the "
+                        "automatic one; the colours still come from the drawing")
     f.add_argument("--template", default="auto", help="initial template, or auto to try each (default)")
     f.add_argument("--init", metavar="STYLE.json", help="start from this style file instead of a template")
+
+    g = sub.add_parser("segment", help="find the hair in a drawing: write the mask a fit starts from")
+    g.add_argument("drawing", metavar="DRAWING", help=DRAWING_HELP)
+    g.add_argument("--out", required=True, metavar="MASK.png", help="the hair mask (8-bit grey, white = hair)")
+    g.add_argument("--sheet", metavar="SHEET.png", help="also an overlay sheet to check the mask at a glance")
+    _drawing_arguments(g)
 
     d = sub.add_parser("demo", help="fit the bundled example drawing")
     _fit_arguments(d, out_default="diffhair-demo")
@@ -83,6 +88,22 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--only", choices=("jax", "gl", "demo"), help="run only this part")
     b.add_argument("--repeats", type=int, default=7, help="timed runs per figure (median)")
     return p
+
+
+DRAWING_HELP = ("PNG, JPEG or WebP (a cel drawing or line art), or a layered PSD or OpenRaster (.ora) file "
+                "whose hair is on layers named for it")
+
+
+def _drawing_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--mode", choices=("color", "lines"), default="color",
+                   help="color: a cel drawing (tones, highlight, lines); lines: line art only")
+    p.add_argument("--head-box", metavar="X0,Y0,X1,Y1",
+                   help="pixel box of the face: cheek to cheek, its bottom at the chin (anime faces are small "
+                        "under the hair: the face, not the skull). Default: found in the drawing (its eyes), "
+                        "else centred, 40%% of the shorter side, its centre at 45%% of the height")
+    p.add_argument("--hair-layer", action="append", metavar="NAME",
+                   help="with a PSD/ORA file: a layer or group that is hair (repeat for more); default: the "
+                        "layers named for hair (hair, bangs, 髪, 前髪, 後ろ髪, ...)")
 
 
 def _fit_arguments(p: argparse.ArgumentParser, out_default: str | None = None) -> None:
@@ -121,7 +142,7 @@ def _run(args) -> int:
         if args.command in ("fit", "demo", "render", "animate", "view"):
             _use_compile_cache()
         return {"templates": _templates, "render": _render, "bench": _bench, "fit": _fit, "demo": _demo,
-                "animate": _animate, "view": _view, "export": _export}[args.command](args)
+                "animate": _animate, "view": _view, "export": _export, "segment": _segment}[args.command](args)
     except DiffhairError as e:
         print(f"diffhair: error: {e}", file=sys.stderr)
         return 2
@@ -136,21 +157,49 @@ def _run(args) -> int:
 def _fit(args, drawing=None, head_box=None) -> int:
     from .camera import parse_head_box
     from .fit import FitInterrupted, FitOptions, fit
-    from .fit.target import drawing_size
+    from .fit.source import source_size
     from .style import load_style
 
     drawing = Path(drawing or args.drawing)
     init = load_style(args.init) if getattr(args, "init", None) else None
     if head_box is None and getattr(args, "head_box", None):
-        head_box = parse_head_box(args.head_box, *drawing_size(drawing))
+        head_box = parse_head_box(args.head_box, *source_size(drawing))
     options = FitOptions(mode=getattr(args, "mode", "color"), head_box=head_box,
                          template=getattr(args, "template", "auto"), init=init, steps=args.steps, size=args.size,
-                         seed=args.seed)
+                         seed=args.seed, hair_mask=getattr(args, "hair_mask", None),
+                         hair_layers=tuple(getattr(args, "hair_layer", None) or ()))
     try:
         fit(drawing, args.out, options, resume=args.resume)
     except FitInterrupted as e:
         print(f"diffhair: {e}", file=sys.stderr)
         return 130
+    return 0
+
+
+def _segment(args) -> int:
+    from .camera import parse_head_box
+    from .fit.report import segment_sheet
+    from .fit.source import describe, open_source, save_mask, source_size
+    from .io import save_png
+
+    out = Path(args.out)
+    for name, path in (("--out", out), ("--sheet", Path(args.sheet) if args.sheet else None)):
+        if path is None:
+            continue
+        if path.suffix.lower() != ".png":
+            raise DiffhairError(f"{name} {path}: expected a .png file name")
+        if str(path.parent) and not path.parent.exists():
+            raise DiffhairError(f"{name} {path}: folder {path.parent} does not exist")
+    size = source_size(args.drawing)
+    box = parse_head_box(args.head_box, *size) if args.head_box else None
+    src = open_source(args.drawing, args.mode, box, hair_layers=args.hair_layer)
+    print(f"head box {','.join(f'{v / src.scale:.0f}' for v in src.head_box)} ({src.box_source})")
+    print(describe(src))
+    save_mask(out, src.hair, size)
+    print(f"wrote {out}")
+    if args.sheet:
+        save_png(args.sheet, segment_sheet(src.rgb, src.hair, src.head_box))
+        print(f"wrote {args.sheet}")
     return 0
 
 

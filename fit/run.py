@@ -40,7 +40,8 @@ from . import losses, report, trim
 from .metrics import score
 from .optimise import TERMS, WEIGHTS, AdamStage, Problem, refine_shading, schedule, search_shading
 from .params import FitParams
-from .target import ANALYSIS_SIDE, Target, drawing_size, load_drawing, prepare_target
+from .source import Source, describe, open_source
+from .target import ANALYSIS_SIDE, Target, prepare_target
 
 CHECKPOINT = "checkpoint.npz"
 #: ``--template auto``: every template gets TRIAL_STEPS Adam steps, and the best two (the second
@@ -73,12 +74,17 @@ class FitOptions:
     refine: bool = True  # Levenberg-Marquardt on the shading after Adam
     trim: bool = True  # cut back strand tips the drawing does not show (fit/trim.py)
     weights: dict = field(default_factory=dict)  # overrides of optimise.WEIGHTS
+    hair_mask: str | None = None  # a user's hair mask (PNG, white = hair) instead of the segmentation's
+    hair_layers: tuple[str, ...] = ()  # names of the hair layers of a PSD/ORA drawing (default: by name)
 
     def fingerprint(self, drawing: bytes) -> dict:
         d = {k: v for k, v in asdict(self).items() if k != "init"}
         d["init"] = hashlib.sha256(json.dumps(style_to_dict(self.init)).encode()).hexdigest() if self.init else None
         d["drawing"] = hashlib.sha256(drawing).hexdigest()
         d["head_box"] = list(self.head_box) if self.head_box else None
+        d["hair_layers"] = list(self.hair_layers)
+        if self.hair_mask:  # the mask's pixels, not its name
+            d["hair_mask"] = hashlib.sha256(Path(self.hair_mask).read_bytes()).hexdigest()
         return d
 
 
@@ -212,21 +218,23 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
     out = Path(out)
     _check_out(out)
     drawing = Path(drawing)
-    full = drawing_size(drawing)
-    rgb = load_drawing(drawing, ANALYSIS_SIDE)
-    scale = rgb.shape[1] / full[0]
-    head_box = options.head_box
-    if scale < 1.0:
-        log(f"{drawing}: {full[0]}x{full[1]} is over {ANALYSIS_SIDE} px a side; fitting it, and writing the "
-            f"outputs, at {rgb.shape[1]}x{rgb.shape[0]}")
-        head_box = None if head_box is None else tuple(v * scale for v in head_box)
+    if options.mode not in ("color", "lines"):
+        raise DiffhairError(f"--mode {options.mode}: expected color or lines")
     if options.steps < 1 or options.steps > 100_000:
         raise DiffhairError(f"--steps {options.steps}: expected 1 to 100000")
     if not 32 <= options.size <= 2048:
         raise DiffhairError(f"--size {options.size}: expected 32 to 2048 working pixels")
     if options.template != "auto" and options.template not in TEMPLATES:
         raise DiffhairError(f"--template {options.template}: expected auto or one of {', '.join(TEMPLATES)}")
-    target = prepare_target(rgb, options.mode, head_box, options.size, name=str(drawing))
+    src = open_source(drawing, options.mode, options.head_box, options.hair_mask, list(options.hair_layers) or None,
+                      ANALYSIS_SIDE, log)
+    full = src.full_size
+    if src.scale < 1.0:
+        log(f"{drawing}: {full[0]}x{full[1]} is over {ANALYSIS_SIDE} px a side; fitting it, and writing the "
+            f"outputs, at {src.rgb.shape[1]}x{src.rgb.shape[0]}")
+    log(describe(src))
+    target = prepare_target(src.rgb, options.mode, src.head_box, options.size, name=str(drawing), hair=src.hair,
+                            lines=src.lines)
     clock = _Clock(t_start)
     clock.lap("prepare")
     fingerprint = options.fingerprint(drawing.read_bytes())
@@ -312,7 +320,7 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
         style = to_style(cand.style, cand.layout, hair, shading)
         stop.check()
         result = _finish(out, target, cand, style, hair, shading, history, {"trim": trimmed, "refine": refine}, options,
-                         clock, config, full)
+                         clock, config, src)
     except KeyboardInterrupt:
         raise FitInterrupted(out) from None
     log(f"fitted {cand.name} in {result.report['seconds']:.1f} s: hair IoU {result.report['hair_iou']:.3f}, "
@@ -417,7 +425,7 @@ def _output_camera(target: Target, style: Style):
 
 
 def _finish(out: Path, target: Target, cand: Candidate, style: Style, hair, shading, history, steps: dict,
-            options: FitOptions, clock: "_Clock", config: RenderConfig, source_size) -> FitResult:
+            options: FitOptions, clock: "_Clock", config: RenderConfig, src: Source) -> FitResult:
     """Render at the drawing's size, score, and write every output (``steps``: the reports of
     the steps after Adam, by name)."""
     w, h = target.size
@@ -438,10 +446,12 @@ def _finish(out: Path, target: Target, cand: Candidate, style: Style, hair, shad
         "steps": len(history),
         "template": cand.name,
         "mode": target.mode,
-        "drawing_size": list(source_size),
+        "drawing_size": list(src.full_size),
         "output_size": [w, h],  # the drawing's, or smaller for drawings over ANALYSIS_SIDE (docs/limits.md)
         "working_size": list(target.work_size),
         "head_box": list(target.head_box),
+        "head_box_source": src.box_source,  # given, found (face.py) or default
+        "segmentation": {"source": src.hair_source, "confidence": src.confidence},
         "palette": {k: [list(map(float, c)) for c in v] for k, v in target.palette.items()
                     if k != "hair_area" and isinstance(v, list)},
         **steps,

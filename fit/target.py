@@ -224,14 +224,19 @@ def _hair_specks(labels: np.ndarray, off: np.ndarray | None = None) -> np.ndarra
     return small[regions]
 
 
-def _classify_color(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray, dict]:
+def _classify_color(rgb: np.ndarray, box, given_hair: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
     h, w = rgb.shape[:2]
     lab = color.rgb2lab(rgb)
     centres, index = palette_clusters(lab)
     k = len(centres)
     border = np.concatenate([index[0], index[-1], index[:, 0], index[:, -1]])
     role = np.full(k, HAIR)
-    role[np.bincount(border, minlength=k).argmax()] = BACKGROUND
+    backdrop = np.bincount(border, minlength=k).argmax()
+    role[backdrop] = BACKGROUND
+    # With a hair mask, a colour mostly inside it is the hair's, any other is not (background,
+    # or the skin found below).
+    inside = (np.bincount(index[given_hair], minlength=k) / np.maximum(np.bincount(index.ravel(), minlength=k), 1)
+              if given_hair is not None else None)
     radius = _line_radius(h, w)
     extra_highlight: list[np.ndarray] = []
     for j in range(k):
@@ -244,6 +249,8 @@ def _classify_color(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray, dict]
     ys, xs = _face_probe(box, h, w)
     probe = np.bincount(index[ys, xs].ravel(), minlength=k).astype(float)
     probe[role != HAIR] = -1
+    if inside is not None:
+        probe[inside > 0.5] = -1
     if probe.max() > 0:
         role[probe.argmax()] = SKIN
     if (role == SKIN).any():
@@ -258,6 +265,9 @@ def _classify_color(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray, dict]
             ring = ndimage.binary_dilation(m, iterations=3) & ~m
             if (index[ring] == j_skin).mean() > 0.3:  # it borders the skin, not just hair
                 role[j] = SKIN
+    if inside is not None:
+        role[(role == HAIR) & (inside <= 0.5)] = BACKGROUND
+        role[(role == BACKGROUND) & (inside > 0.5)] = HAIR
     hair = np.nonzero(role == HAIR)[0]
     if len(hair) >= 2:
         area = np.array([(index == j).sum() for j in hair])
@@ -288,10 +298,12 @@ def _classify_color(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray, dict]
                 labels[m] = HIGHLIGHT
                 role_color = centres[np.bincount(index[m], minlength=k).argmax()]
                 extra_highlight.append(role_color)
+    if given_hair is not None:
+        labels = _with_hair(labels, given_hair)
     rgb_of = color.lab2rgb(centres[None])[0]
     tones = sorted((j for j in range(k) if role[j] == HAIR), key=lambda j: centres[j, 0])
     palette = {
-        "background": [rgb_of[j] for j in range(k) if role[j] == BACKGROUND],
+        "background": [rgb_of[j] for j in sorted(range(k), key=lambda j: j != backdrop) if role[j] == BACKGROUND],
         "skin": [rgb_of[j] for j in range(k) if role[j] == SKIN],
         "hair": [rgb_of[j] for j in tones],
         "hair_area": [float((index == j).sum()) for j in tones],
@@ -306,7 +318,17 @@ def _classify_color(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray, dict]
     return labels, lines, palette | {"flat": _fill_from_regions(flat, unsure), "skin_lit": skin_lit}
 
 
-def _classify_lines(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray, dict]:
+def _with_hair(labels: np.ndarray, hair: np.ndarray) -> np.ndarray:
+    """Labels that agree with a given hair mask: hair where it says, and what is outside it
+    no longer hair (background, the role of whatever is neither skin nor hair)."""
+    labels = labels.copy()
+    was = (labels == HAIR) | (labels == HIGHLIGHT)
+    labels[hair & ~was] = HAIR
+    labels[~hair & was] = BACKGROUND
+    return labels
+
+
+def _classify_lines(rgb: np.ndarray, box, given_hair: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
     h, w = rgb.shape[:2]
     lum = color.rgb2gray(rgb)
     if lum.max() - lum.min() < 0.1:
@@ -326,6 +348,8 @@ def _classify_lines(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray, dict]
         labels[face] = SKIN
     labels = _fill_from_regions(labels, lines)
     labels = _fill_from_regions(labels, _hair_specks(labels))
+    if given_hair is not None:
+        labels = _with_hair(labels, given_hair)
     gray = float(np.median(lum[~lines])) if (~lines).any() else 1.0
     return labels, lines, {"background": [np.full(3, gray)], "line": [np.zeros(3)], "hair": [], "skin": [],
                            "highlight": [], "flat": None, "skin_lit": None}
@@ -342,7 +366,7 @@ def pyramid(mask: np.ndarray, levels: int = LEVELS) -> list[np.ndarray]:
 
 
 def prepare_target(rgb: np.ndarray, mode: str = "color", head_box=None, size: int = 256,
-                   name: str = "drawing") -> Target:
+                   name: str = "drawing", hair: np.ndarray | None = None, lines: np.ndarray | None = None) -> Target:
     """Classify the drawing and build the working-size maps:
 
     ``hair`` (L, h, w) pyramid of the hair mask; ``highlight`` (L, h, w) likewise; ``lines`` line
@@ -350,6 +374,9 @@ def prepare_target(rgb: np.ndarray, mode: str = "color", head_box=None, size: in
     mask, in working pixels; ``tone`` (h, w, 3) the cel colour of the hair (zero elsewhere) and
     ``tone_mask`` where it applies (hair that is not highlight); ``skin_mask`` where the drawing
     shows skin and ``skin_lit`` where that skin has its lightest colour.
+
+    ``hair`` (a mask from ``source.open_source``: segmented, the user's or a layer's) decides
+    what is hair; the colours still come from the drawing. ``lines`` (a line layer) likewise.
     """
     if mode not in ("color", "lines"):
         raise DiffhairError(f"--mode {mode}: expected color or lines")
@@ -359,7 +386,10 @@ def prepare_target(rgb: np.ndarray, mode: str = "color", head_box=None, size: in
     if not (0 <= x0 < x1 <= w and 0 <= y0 < y1 <= h) or min(x1 - x0, y1 - y0) < 8:
         raise DiffhairError(f"--head-box {','.join(f'{v:g}' for v in box)}: must lie inside the {w}x{h} "
                             f"drawing and be at least 8 px a side")
-    labels, lines, palette = (_classify_color if mode == "color" else _classify_lines)(rgb, box)
+    given_lines = lines
+    labels, lines, palette = (_classify_color if mode == "color" else _classify_lines)(rgb, box, hair)
+    if given_lines is not None:
+        lines = given_lines
     hair = (labels == HAIR) | (labels == HIGHLIGHT)
     if hair.sum() < 2e-3 * h * w:
         raise DiffhairError(f"{name}: no hair found in the drawing ({int(hair.sum())} pixels)")

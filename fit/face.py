@@ -1,0 +1,145 @@
+"""Finding the face in a drawing when no ``--head-box`` is given.
+
+The head box means the *face* (cheek to cheek, a face width up from the chin), not the skull:
+anime faces are small under a large mass of hair, and everything that reads the box (the seed
+band of ``segment``, the default framing of the head) assumes that.
+
+The face is the skin-coloured region (in line art: the region the lines enclose) with a pair
+of eyes in it: two holes of about one size side by side. The eyes give the face's tilt, its
+centre line and the row its width is read on; the chin is the lowest point of the region on the
+centre line. Where no region has eyes, there is no face to be found and the caller falls back to
+the default framing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+from skimage import color, filters, morphology
+
+#: Anime proportions, used where the drawing hides a measure: eye centres lie about this share of
+#: the face's width apart, and the chin about this many face widths below the eyes.
+EYE_SPACING, EYES_TO_CHIN = 0.42, 0.45
+#: Regions smaller than this share of the drawing are not a face.
+MIN_FACE_SHARE = 0.004
+
+
+@dataclass
+class Face:
+    box: tuple[float, float, float, float]  # x0, y0, x1, y1 in pixels, the head box's meaning
+    tilt_deg: float  # of the eye line, image plane, clockwise positive (y down)
+    eyes: tuple[tuple[float, float], tuple[float, float]]
+
+
+def _skin(rgb: np.ndarray, mode: str) -> np.ndarray:
+    """Pixels that may belong to the face: light, warm and weakly saturated colours (any skin
+    tone of cel art), or in line art anything that is not ink."""
+    if mode == "lines":
+        lum = color.rgb2gray(rgb)
+        return lum > filters.threshold_otsu(lum) if np.ptp(lum) > 0.1 else np.zeros(lum.shape, bool)
+    lab = color.rgb2lab(filters.gaussian(rgb, sigma=0.7, channel_axis=-1))
+    chroma = np.hypot(lab[..., 1], lab[..., 2])
+    hue = np.degrees(np.arctan2(lab[..., 2], lab[..., 1]))
+    return (lab[..., 0] > 50) & (chroma > 4) & (chroma < 45) & (hue > 15) & (hue < 85)
+
+
+def _eye_pair(holes: np.ndarray, width: float):
+    """The two holes most like a pair of eyes (similar areas, side by side: the line through them
+    within 35 degrees of horizontal, apart by a fifth to four fifths of the region's width) and
+    how eye-like they are (the smaller's area times the areas' ratio, in widths squared)."""
+    labels, n = ndimage.label(holes)
+    if n < 2:
+        return None
+    area = np.bincount(labels.ravel(), minlength=n + 1)[1:].astype(float)
+    centres = np.array(ndimage.center_of_mass(holes, labels, range(1, n + 1)))  # (y, x)
+    best, best_score = None, 0.0
+    order = np.argsort(area)[::-1][:8]
+    for i in order:
+        for j in order:
+            if j <= i or area[i] < 4 or area[j] < 4:
+                continue
+            dy, dx = centres[j] - centres[i]
+            apart = np.hypot(dx, dy)
+            ratio = min(area[i], area[j]) / max(area[i], area[j])
+            if ratio < 0.33 or abs(dy) > 0.7 * abs(dx) or not (0.2 * width < apart < 0.8 * width):
+                continue
+            score = ratio * min(area[i], area[j])
+            if score > best_score:
+                best, best_score = (centres[i], centres[j]), score
+    if best is None:
+        return None
+    left, right = sorted(best, key=lambda c: c[1])
+    return (left, right), best_score / width ** 2
+
+
+def find_face(rgb: np.ndarray, mode: str = "color") -> Face | None:
+    """The face of a drawing (float RGB), or None where no region has a pair of eyes."""
+    h, w = rgb.shape[:2]
+    skin = _skin(rgb, mode)
+    regions, n = ndimage.label(skin)
+    if n == 0:
+        return None
+    area = np.bincount(regions.ravel(), minlength=n + 1)
+    border = np.zeros(n + 1, int)
+    for edge in (regions[0], regions[-1], regions[:, 0], regions[:, -1]):
+        border[np.unique(edge)] += 1
+    gap = max(2, round(0.006 * max(h, w)))
+    best = None
+    for r in np.argsort(area[1:])[::-1][:6] + 1:
+        # A face is a region of some size that is not the background (round three sides or more).
+        if area[r] < MIN_FACE_SHARE * h * w or area[r] > 0.4 * h * w or border[r] >= 3:
+            continue
+        sl = ndimage.find_objects((regions == r).astype(int))[0]
+        region = regions[sl] == r
+        # Closed first: an eye touching the fringe by a pixel or two is still a hole.
+        closed = ndimage.binary_closing(np.pad(region, gap), morphology.disk(gap))[gap:-gap, gap:-gap]
+        filled = ndimage.binary_fill_holes(closed | region)
+        holes = filled & ~region
+        # Eyes are holes of a few hundredths of the face, not the specks of a texture.
+        # Opened: the bridge of a pair of glasses does not join the eyes into one hole.
+        holes = ndimage.binary_opening(holes, morphology.disk(gap))
+        lab, m = ndimage.label(holes)
+        sizes = np.bincount(lab.ravel(), minlength=m + 1)
+        keep = (sizes > 1e-3 * filled.sum()) & (sizes < 0.12 * filled.sum())
+        keep[0] = False
+        width = sl[1].stop - sl[1].start
+        found = _eye_pair(keep[lab], width)
+        if found is None:
+            continue
+        eyes, score = found
+        # A face's area is a few times the square of its eyes' spacing (more with the neck).
+        spacing = float(np.hypot(*(eyes[1] - eyes[0])))
+        if not 1.5 < filled.sum() / spacing ** 2 < 15:
+            continue
+        offset = np.array([sl[0].start, sl[1].start], float)
+        if best is None or score > best[0]:
+            best = (score, filled, offset, eyes[0] + offset, eyes[1] + offset)
+    if best is None:
+        return None
+    _, filled, offset, left, right = best
+    (ly, lx), (ry, rx) = left, right
+    tilt = float(np.arctan2(ry - ly, rx - lx))
+    mid = 0.5 * (left + right)
+    # Face-aligned coordinates: u along the eye line, v down the centre line, origin between the eyes.
+    ys, xs = np.nonzero(filled)
+    dy, dx = ys + offset[0] - mid[0], xs + offset[1] - mid[1]
+    c, s = np.cos(tilt), np.sin(tilt)
+    u, v = c * dx + s * dy, -s * dx + c * dy
+    spacing = float(np.hypot(ry - ly, rx - lx))
+    # The width seen at the eyes is narrowed by hair over the cheeks and widened by ears (or by
+    # skin-coloured hair): the eyes' spacing says more.
+    face_w = spacing / EYE_SPACING
+    if face_w < 16:  # a pair of specks, not eyes
+        return None
+    centre_u = 0.0
+    column = (np.abs(u - centre_u) < 0.12 * face_w) & (v > 0)
+    chin = float(v[column].max()) if column.any() else 0.0
+    if not (0.3 * face_w < chin < 0.58 * face_w):  # the neck runs on (no line under the chin)
+        chin = EYES_TO_CHIN * face_w
+    cu, cv = centre_u, chin - 0.5 * face_w
+    cx, cy = mid[1] + c * cu - s * cv, mid[0] + s * cu + c * cv
+    half = 0.5 * face_w
+    box = (max(0.0, cx - half), max(0.0, cy - half), min(float(w), cx + half), min(float(h), cy + half))
+    return Face(box, float(np.degrees(tilt)), ((float(lx), float(ly)), (float(rx), float(ry))))

@@ -1,0 +1,355 @@
+"""Finding the hair in a drawing (``diffhair segment``; the hair mask a fit starts from).
+
+Hair is what grows from the top of the skull and frames the face. Whatever its colour and
+shading, it covers the forehead, just above the face: that band is where the hair's colours are
+learnt. From there the hair is grown over the drawing's regions:
+
+    lines out (thin dark strokes: outlines, lashes, hatching) -> superpixels (SLIC) of the
+    drawing without them -> seeds in the band above the face -> grow to neighbouring
+    superpixels that continue the hair's colour (a small step from the one it grows from, and
+    near one of the hair's colours up to its shading) -> holes of the hair's hue filled
+    (highlights), line pixels given to the nearest region, so boundaries fall mid-line.
+
+Line art has no colours: the hair is the regions the lines enclose (gaps closed) that touch the
+band, and the regions beside them that lie round and above the face rather than below it.
+
+A segmentation says how sure it is: the share of its boundary that lies on a strong edge of the
+drawing (a boundary through flat colour was guessed, not seen).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+from skimage import color, filters, morphology, segmentation, transform
+
+from .metrics import iou
+
+#: Longer side the segmentation works at (masks are returned at the drawing's size).
+WORK_SIDE = 256
+#: Seeds: the band round the top of the face box, as fractions of the box's width.
+BAND_ABOVE, BAND_BELOW, BAND_HALF_WIDTH = 0.12, 0.1, 0.25
+#: A hair colour takes at least this share of the band.
+MODEL_SHARE = 0.12
+#: Growing: a superpixel continues the hair if its colour is within STEP of the one it grows
+#: from and within MODEL of a hair colour (CIELAB, lightness weighted by L_WEIGHT: shading
+#: changes lightness, a different thing changes hue or chroma).
+STEP, MODEL, L_WEIGHT = 14.0, 22.0, 0.45
+#: Hair cut off by an accessory is taken across a gap of up to this share of the face's width.
+JUMP = 0.1
+ROUNDS = 1
+#: Below the chin by BODY_DROP face widths, within BODY_HALF_WIDTH of the centre line, is the body.
+BODY_DROP, BODY_HALF_WIDTH = 0.15, 0.3
+#: ... where only colours this close to one of the hair's count as hair.
+BODY_MATCH = 6.0
+#: Where the palette's hair and the grown hair overlap by this IoU, the drawing is flat cel and
+#: the palette's (exact at the lines) is taken.
+AGREE = 0.85
+#: A boundary pixel is on an edge where the drawing's colour gradient exceeds this (Lab per px).
+EDGE = 6.0
+
+
+@dataclass
+class Segmentation:
+    hair: np.ndarray  # (H, W) bool, the drawing's size
+    head_box: tuple[float, float, float, float]
+    confidence: float  # share of the hair boundary on a strong edge of the drawing
+    seeds: np.ndarray  # (H, W) bool, where the hair's colours were learnt
+
+
+def _weighted(lab: np.ndarray) -> np.ndarray:
+    return lab * np.array([L_WEIGHT, 1.0, 1.0])
+
+
+def thin_dark(lab: np.ndarray, radius: int) -> np.ndarray:
+    """Thin dark strokes (lines, lashes, brows, hatching): darker by 12 or more than what a
+    closing of ``radius`` leaves, and dark in absolute terms or against both sides."""
+    L = lab[..., 0]
+    closed = morphology.closing(L, morphology.disk(radius))
+    return (closed - L > 12) & (L < 0.8 * closed)
+
+
+def fill_from_nearest(values: np.ndarray, unknown: np.ndarray) -> np.ndarray:
+    """Each unknown pixel takes the value of the nearest known one."""
+    if not unknown.any() or unknown.all():
+        return values
+    _, (iy, ix) = ndimage.distance_transform_edt(unknown, return_indices=True)
+    return values[iy, ix]
+
+
+def seed_band(box, h: int, w: int) -> np.ndarray:
+    """Pixels of the band round the top of the face box (the forehead, under the fringe)."""
+    x0, y0, x1, y1 = box
+    f = x1 - x0
+    cx = 0.5 * (x0 + x1)
+    yy, xx = np.mgrid[0:h, 0:w]
+    return ((yy >= y0 - BAND_ABOVE * f) & (yy <= y0 + BAND_BELOW * f)
+            & (np.abs(xx + 0.5 - cx) <= BAND_HALF_WIDTH * f))
+
+
+def face_probe(box, h: int, w: int) -> tuple[slice, slice]:
+    """The lower middle of the face box: cheeks and chin, rarely covered by hair."""
+    x0, y0, x1, y1 = box
+    bw, bh = x1 - x0, y1 - y0
+    ys = slice(int(np.clip(y0 + 0.6 * bh, 0, h - 1)), int(np.clip(y0 + 0.85 * bh, 1, h)))
+    xs = slice(int(np.clip(x0 + 0.3 * bw, 0, w - 1)), int(np.clip(x0 + 0.7 * bw, 1, w)))
+    return ys, xs
+
+
+def main_colours(pix: np.ndarray, share: float) -> np.ndarray:
+    """Lab colours that take at least ``share`` of the pixels ``pix`` (N, 3)."""
+    from .target import palette_clusters
+
+    if len(pix) == 0:
+        return np.zeros((0, 3))
+    centres, index = palette_clusters(pix[:, None, :], merge=8.0, min_share=0.02)
+    frac = np.bincount(index.ravel(), minlength=len(centres)) / len(pix)
+    keep = frac >= min(share, frac.max())
+    return centres[keep]
+
+
+def shades(lab: np.ndarray) -> np.ndarray:
+    """Each colour as cel shading draws it: darker (its RGB scaled down) and lighter (towards
+    white), (N, S, 3) Lab samples."""
+    rgb = color.lab2rgb(lab[None])[0]
+    dark = np.linspace(0.5, 1.0, 6)[None, :, None] * rgb[:, None]
+    light = rgb[:, None] + np.linspace(0.1, 0.45, 4)[None, :, None] * (1 - rgb[:, None])
+    return color.rgb2lab(np.concatenate([dark, light], 1))
+
+
+def class_distance(mean: np.ndarray, colours: np.ndarray, shaded: bool = True) -> np.ndarray:
+    """Lightness-weighted distance of each colour in ``mean`` to the nearest shade of ``colours``
+    (``shaded=False``: to the nearest of the colours themselves)."""
+    if len(colours) == 0:
+        return np.full(len(mean), np.inf)
+    samples = _weighted(shades(colours).reshape(-1, 3) if shaded else colours)
+    return np.min(np.linalg.norm(_weighted(mean)[:, None] - samples[None], axis=-1), axis=1)
+
+
+def colour_classes(lab: np.ndarray, band: np.ndarray, box) -> dict:
+    """The hair's colours (the band's main colours that are not the face's), the face's (the
+    cheeks' main colours) and the background's (the border's, except hair running off it)."""
+    h, w = lab.shape[:2]
+    ys, xs = face_probe(box, h, w)
+    face = main_colours(lab[ys, xs].reshape(-1, 3), 0.2)
+    hair = main_colours(lab[band], MODEL_SHARE)
+    not_face = class_distance(hair, face) > 5.0
+    if not_face.any():
+        hair = hair[not_face]
+    ring = np.zeros((h, w), bool)
+    r = max(2, round(0.02 * max(h, w)))
+    ring[:r] = ring[-r:] = True
+    ring[:, :r] = ring[:, -r:] = True
+    back = main_colours(lab[ring], 0.05)
+    # The hair's own colours on the border are hair running off the drawing.
+    back = back[class_distance(back, hair, shaded=False) > 8.0]
+    return {"hair": hair, "face": face, "background": back}
+
+
+def _superpixels(lab: np.ndarray, strokes: np.ndarray):
+    """SLIC superpixels of a Lab image: labels, mean colours, adjacent pairs and, for each
+    pair, the share of their boundary that runs along a stroke."""
+    h, w = lab.shape[:2]
+    labels = segmentation.slic(lab, n_segments=max(64, h * w // 30), compactness=8.0, start_label=0,
+                               convert2lab=False, channel_axis=-1, enforce_connectivity=True)
+    n = int(labels.max()) + 1
+    count = np.bincount(labels.ravel(), minlength=n).astype(float)
+    mean = np.stack([np.bincount(labels.ravel(), lab[..., k].ravel(), minlength=n) for k in range(3)], 1)
+    mean /= np.maximum(count, 1)[:, None]
+    a = np.concatenate([labels[:, :-1].ravel(), labels[:-1].ravel()])
+    b = np.concatenate([labels[:, 1:].ravel(), labels[1:].ravel()])
+    lined = np.concatenate([(strokes[:, :-1] | strokes[:, 1:]).ravel(), (strokes[:-1] | strokes[1:]).ravel()])
+    cut = a != b
+    lo, hi = np.minimum(a[cut], b[cut]), np.maximum(a[cut], b[cut])
+    keys, inverse = np.unique(lo.astype(np.int64) * n + hi, return_inverse=True)
+    on_line = np.bincount(inverse.ravel(), lined[cut].astype(float)) / np.bincount(inverse.ravel())
+    return labels, mean, np.stack([keys // n, keys % n], 1), on_line
+
+
+def grow(mean: np.ndarray, pairs: np.ndarray, on_line: np.ndarray, seeds: np.ndarray, classes: dict) -> np.ndarray:
+    """Superpixels reached from ``seeds`` through ones whose colour is nearest a shade of the
+    hair's (and within MODEL of it): between neighbours by a small colour step (under STEP), or
+    across a line."""
+    n = len(mean)
+    candidate = hair_like(mean, classes) & classes.get("allowed", True)
+    wm = _weighted(mean)
+    step = np.linalg.norm(wm[pairs[:, 0]] - wm[pairs[:, 1]], axis=1)
+    neighbours = [[] for _ in range(n)]
+    for a, b in pairs[(step < STEP) | (on_line > 0.5)]:
+        neighbours[a].append(b)
+        neighbours[b].append(a)
+    hair = seeds & candidate
+    todo = list(np.nonzero(hair)[0])
+    while todo:
+        a = todo.pop()
+        for b in neighbours[a]:
+            if not hair[b] and candidate[b]:
+                hair[b] = True
+                todo.append(b)
+    return hair
+
+
+def hair_like(mean: np.ndarray, classes: dict) -> np.ndarray:
+    """Colours nearer a shade of the hair's than of the face's or the background's, and within
+    MODEL of it."""
+    d_hair = class_distance(mean, classes["hair"])
+    other = np.minimum(class_distance(mean, classes["face"]), class_distance(mean, classes["background"]))
+    return (d_hair < MODEL) & (d_hair < other)
+
+
+def below_face(box, shape) -> np.ndarray:
+    """The neck and chest: below the chin, within BODY_HALF_WIDTH face widths of the face's
+    centre line (widening downwards), where anime hair seldom is and dark clothes often are."""
+    x0, y0, x1, y1 = box
+    f = x1 - x0
+    yy, xx = np.mgrid[0:shape[0], 0:shape[1]]
+    depth = (yy + 0.5 - (y1 + BODY_DROP * f)) / f
+    return (depth > 0) & (np.abs(xx + 0.5 - 0.5 * (x0 + x1)) < f * (BODY_HALF_WIDTH + 0.2 * depth))
+
+
+def _segment_color(rgb: np.ndarray, box):
+    h, w = rgb.shape[:2]
+    lab = color.rgb2lab(filters.gaussian(rgb, sigma=0.7, channel_axis=-1))
+    strokes = thin_dark(lab, 2)
+    clean = fill_from_nearest(lab, strokes)
+    band = seed_band(box, h, w)
+    classes = colour_classes(clean, band & ~strokes, box)
+    labels, mean, pairs, on_line = _superpixels(clean, strokes)
+    n = len(mean)
+    count = np.bincount(labels.ravel(), minlength=n)
+
+    def share(where):
+        return np.bincount(labels[where].ravel(), minlength=n) / np.maximum(count, 1)
+
+    # Below the face only the hair's own colours (hair behind the neck), not its shades: a dark
+    # collar is a shade of black hair.
+    own_colour = class_distance(mean, classes["hair"], shaded=False) < BODY_MATCH
+    classes["allowed"] = (share(below_face(box, (h, w))) < 0.5) | own_colour
+    hair = grow(mean, pairs, on_line, share(band) > 0.5, classes)
+    gap = max(2, round(JUMP * (box[2] - box[0])))
+    for _ in range(ROUNDS):
+        # The hair's colours as grown so far (shades the band did not show), and hair an
+        # accessory (a headset, a ribbon) cuts off: hair-coloured regions just across a gap.
+        grown = main_colours(clean[hair[labels] & ~strokes], MODEL_SHARE / 2)
+        classes["hair"] = np.concatenate([classes["hair"], grown])
+        near = ndimage.binary_dilation(hair[labels], iterations=gap)
+        hair = grow(mean, pairs, on_line, hair | (share(near) > 0), classes)
+    # Enclosed by hair and of a hair colour: a highlight the growing stepped round (a clip, a
+    # ribbon or a face framed by hair is not of a hair colour).
+    holes = ndimage.binary_fill_holes(hair[labels]) & ~hair[labels]
+    hair |= (share(holes) > 0.5) & hair_like(mean, classes) & classes["allowed"]
+    return hair[labels], band, classes, classes["allowed"][labels]
+
+
+def refine_rim(mask: np.ndarray, rgb: np.ndarray, classes: dict, allowed: np.ndarray, width: int) -> np.ndarray:
+    """Superpixels are coarse at the boundary: within ``width`` pixels of it each pixel goes by
+    its own colour, and a line's pixels (with their anti-aliased fringe) by the nearest pixel
+    off the line, so the boundary runs mid-line."""
+    lab = color.rgb2lab(filters.gaussian(rgb, sigma=0.7, channel_axis=-1))
+    rim = ndimage.binary_dilation(mask, iterations=width) & ~ndimage.binary_erosion(mask, iterations=width)
+    lined = rim & ndimage.binary_dilation(thin_dark(lab, max(2, width)))
+    own = rim & ~lined
+    mask = mask.copy()
+    mask[own] = hair_like(lab[own], classes) & allowed[own]
+    mask = ndimage.binary_opening(mask, iterations=1) | (mask & ~rim)
+    return fill_from_nearest(mask, lined)
+
+
+def _adjacent_pairs(labels: np.ndarray) -> np.ndarray:
+    """Pairs of different labels that touch (4-neighbourhood), each once."""
+    a = np.concatenate([labels[:, :-1].ravel(), labels[:-1].ravel()])
+    b = np.concatenate([labels[:, 1:].ravel(), labels[1:].ravel()])
+    cut = a != b
+    return np.unique(np.sort(np.stack([a[cut], b[cut]], 1), axis=1), axis=0)
+
+
+def _segment_lines(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray]:
+    """Line art: the regions the lines enclose (gaps of a pixel closed), grown from those in the
+    band over neighbouring regions (across a line), except the background (the region most on
+    the border), the face and what it encloses (eyes, mouth), the body, and specks."""
+    h, w = rgb.shape[:2]
+    lum = color.rgb2gray(rgb)
+    band = seed_band(box, h, w)
+    if lum.max() - lum.min() < 0.1:
+        return np.zeros((h, w), bool), band
+    ink = ndimage.binary_closing(lum < filters.threshold_otsu(lum), structure=morphology.disk(1))
+    regions, n = ndimage.label(~ink)
+    count = np.bincount(regions.ravel(), minlength=n + 1).astype(float)
+
+    def share(where):
+        return np.bincount(regions[where].ravel(), minlength=n + 1) / np.maximum(count, 1)
+
+    rim = np.zeros((h, w), bool)
+    rim[0] = rim[-1] = rim[:, 0] = rim[:, -1] = True
+    on_rim = np.bincount(regions[rim].ravel(), minlength=n + 1)
+    on_rim[0] = 0
+    x0, y0, x1, y1 = box
+    face = regions[int(np.clip(y0 + 0.7 * (y1 - y0), 0, h - 1)), int(np.clip(0.5 * (x0 + x1), 0, w - 1))]
+    in_face = np.zeros(n + 1, bool)
+    if face and not on_rim[face]:  # a face open to the border is the background: no face then
+        in_face = share(ndimage.binary_fill_holes(ndimage.binary_dilation(regions == face, iterations=3))) > 0.9
+    hair = ~((np.arange(n + 1) == on_rim.argmax()) | in_face | (share(below_face(box, (h, w))) > 0.5)
+             | (count < 2e-4 * h * w) | (count > 0.4 * h * w))
+    hair[0] = False
+    # Regions across a line from each other are neighbours.
+    pairs = _adjacent_pairs(segmentation.expand_labels(regions, distance=3))
+    neighbours = [[] for _ in range(n + 1)]
+    for a, b in pairs:
+        neighbours[a].append(b)
+        neighbours[b].append(a)
+    grown = hair & (share(band) > 0)
+    todo = list(np.nonzero(grown)[0])
+    while todo:
+        a = todo.pop()
+        for b in neighbours[a]:
+            if hair[b] and not grown[b]:
+                grown[b] = True
+                todo.append(b)
+    mask = grown[regions]
+    # Lines and specks (hatching, gaps) go to the nearest region.
+    return fill_from_nearest(mask, (regions == 0) | (count[regions] < 2e-4 * h * w)), band
+
+
+def boundary_confidence(hair: np.ndarray, rgb: np.ndarray) -> float:
+    """Share of the hair mask's boundary within a pixel of a strong colour edge."""
+    from .metrics import boundary
+
+    edge = boundary(hair)
+    if not edge.any():
+        return 0.0
+    lab = color.rgb2lab(rgb)
+    grad = np.sqrt(sum(filters.sobel(lab[..., k]) ** 2 for k in range(3)))
+    strong = ndimage.binary_dilation(grad > EDGE, iterations=1)
+    return float(strong[edge].mean())
+
+
+def flat_hair(rgb: np.ndarray, head_box) -> np.ndarray | None:
+    """The hair of a flat cel drawing by its palette (``target.classify_color``): exact to the
+    line's middle where the drawing is a few flat colours, lost on anything else."""
+    from .target import HAIR, HIGHLIGHT, _classify_color
+
+    labels, _, _ = _classify_color(rgb, head_box)
+    return (labels == HAIR) | (labels == HIGHLIGHT)
+
+
+def segment(rgb: np.ndarray, head_box, mode: str = "color") -> Segmentation:
+    """The hair of a drawing (float RGB) with its face box in pixels (see ``face.find_face``
+    when there is none)."""
+    h, w = rgb.shape[:2]
+    # Line art keeps its resolution: downscaled, thin lines break and regions run together.
+    k = 1.0 if mode == "lines" else min(1.0, WORK_SIDE / max(h, w))
+    sh, sw = max(16, round(h * k)), max(16, round(w * k))
+    small = transform.resize(rgb, (sh, sw, 3), order=1, anti_aliasing=True) if k < 1 else rgb
+    box = tuple(float(v) * k for v in head_box)
+    up = (lambda m: transform.resize(m.astype(float), (h, w), order=0) > 0.5) if k < 1 else (lambda m: m)
+    if mode == "color":
+        hair, band, classes, allowed = _segment_color(small, box)
+        hair = refine_rim(up(hair), rgb, classes, up(allowed), max(2, round(2 / k)))
+        flat = flat_hair(rgb, head_box)
+        if flat is not None and iou(flat, hair) > AGREE:
+            hair = flat
+    else:
+        hair, band = _segment_lines(small, box)
+    return Segmentation(hair, tuple(float(v) for v in head_box), boundary_confidence(hair, rgb), up(band))

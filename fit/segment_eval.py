@@ -1,0 +1,115 @@
+"""Measure ``segment`` and ``find_face`` on generated drawings with ground truth.
+
+    python -m diffhair.fit.segment_eval 1000 1100 --kind color --sheet worst.png
+
+prints, per seed, the hair IoU with the true face box, the face box found without one (IoU with
+the true box) and the hair IoU from that found box, then means and minima; the sheet shows the
+worst drawings first. Tune on seeds below 1000, report on 1000 and up (docs/fitting.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .drawings import generate
+from .face import find_face
+from .metrics import iou
+from .segment import segment
+
+
+def box_iou(a, b) -> float:
+    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = ix * iy
+    area = lambda r: (r[2] - r[0]) * (r[3] - r[1])  # noqa: E731
+    return float(inter / (area(a) + area(b) - inter))
+
+
+def evaluate(seed: int, kind: str, size: int = 512) -> dict:
+    d = generate(seed, size, kind)
+    given = segment(d.rgb, d.face_box, kind)
+    face = find_face(d.rgb, kind)
+    row = {"seed": seed, "iou": iou(given.hair, d.hair), "confidence": given.confidence,
+           "face_iou": box_iou(face.box, d.face_box) if face else 0.0,
+           "traits": d.traits}
+    row["iou_found_box"] = iou(segment(d.rgb, face.box, kind).hair, d.hair) if face else float("nan")
+    row["_sheet"] = (d.rgb, given.hair, d.hair, face.box if face else None, d.face_box)
+    return row
+
+
+def sheet(rows: list[dict], path: Path, columns: int = 6) -> None:
+    """Worst first: each cell is the drawing with the found hair tinted, misses (true hair not
+    found) in red and extras (found, not hair) in blue, the true face box in green and the found
+    one in yellow."""
+    from diffhair.io import save_png
+
+    cells = []
+    for r in sorted(rows, key=lambda r: r["iou"]):
+        rgb, found, truth, fbox, tbox = r["_sheet"]
+        img = 0.6 * rgb + 0.4
+        img[found & truth] = 0.5 * img[found & truth] + 0.5 * np.array([0.2, 0.8, 0.3])
+        img[truth & ~found] = (0.95, 0.1, 0.1)
+        img[found & ~truth] = (0.1, 0.3, 0.95)
+        for box, col in ((tbox, (0.0, 0.7, 0.0)), (fbox, (0.95, 0.8, 0.0))):
+            if box is not None:
+                _rectangle(img, box, col)
+        cells.append(img[::2, ::2])
+    h, w = cells[0].shape[:2]
+    rows_n = -(-len(cells) // columns)
+    out = np.ones((rows_n * (h + 4), columns * (w + 4), 3))
+    for k, c in enumerate(cells):
+        y, x = divmod(k, columns)
+        out[y * (h + 4):y * (h + 4) + h, x * (w + 4):x * (w + 4) + w] = c
+    save_png(path, out)
+
+
+def _rectangle(img: np.ndarray, box, col) -> None:
+    h, w = img.shape[:2]
+    x0, y0, x1, y1 = (int(round(v)) for v in box)
+    x0, x1 = np.clip([x0, x1 - 1], 0, w - 1)
+    y0, y1 = np.clip([y0, y1 - 1], 0, h - 1)
+    for t in range(2):
+        img[y0:y1 + 1, min(x0 + t, w - 1)] = col
+        img[y0:y1 + 1, max(x1 - t, 0)] = col
+        img[min(y0 + t, h - 1), x0:x1 + 1] = col
+        img[max(y1 - t, 0), x0:x1 + 1] = col
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m diffhair.fit.segment_eval", description=__doc__.split("\n\n")[0])
+    ap.add_argument("first", type=int)
+    ap.add_argument("stop", type=int, help="one past the last seed")
+    ap.add_argument("--kind", choices=["color", "lines"], default="color")
+    ap.add_argument("--sheet", type=Path, help="contact sheet PNG, worst first")
+    ap.add_argument("--json", type=Path, help="the per-seed rows as JSON")
+    ap.add_argument("-q", "--quiet", action="store_true", help="only the summary")
+    a = ap.parse_args(argv)
+    rows = []
+    for seed in range(a.first, a.stop):
+        r = evaluate(seed, a.kind)
+        rows.append(r)
+        if not a.quiet:
+            t = r["traits"]
+            print(f"{seed:5d}  hair IoU {r['iou']:.3f}  face box IoU {r['face_iou']:.2f}  "
+                  f"(found box: hair IoU {r['iou_found_box']:.3f})  conf {r['confidence']:.2f}  "
+                  f"{t.get('style')} {t.get('hair')} {t.get('shading', '')}", flush=True)
+    ious = np.array([r["iou"] for r in rows])
+    faces = np.array([r["face_iou"] for r in rows])
+    found = np.array([r["iou_found_box"] for r in rows])
+    print(f"{a.kind} seeds {a.first}-{a.stop - 1}: hair IoU mean {ious.mean():.3f} min {ious.min():.3f} "
+          f"({(ious < 0.75).sum()} below 0.75); face box IoU mean {faces.mean():.3f} min {faces.min():.3f} "
+          f"({(faces < 0.6).sum()} below 0.6); hair IoU from the found box mean {np.nanmean(found):.3f}")
+    if a.sheet:
+        sheet(rows, a.sheet)
+    if a.json:
+        a.json.write_text(json.dumps([{k: v for k, v in r.items() if k != "_sheet"} for r in rows], indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,226 @@
+"""Finding the hair and the face (fit/segment.py, fit/face.py, fit/layered.py, fit/source.py) and
+the CLI round them: ``diffhair segment``, ``fit --hair-mask``, layered PSD/ORA drawings.
+
+Generated drawings (fit/drawings.py) are scored on seeds of the tuning range (below 1000): these
+tests hold what was reached there; docs/fitting.md reports the held-out range."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from diffhair.cli import main
+from diffhair.fit.drawings import generate
+from diffhair.fit.face import find_face
+from diffhair.fit.layered import read_layered, write_ora
+from diffhair.fit.metrics import iou
+from diffhair.fit.segment import segment
+from diffhair.fit.segment_eval import box_iou
+
+DRAWINGS = Path(__file__).resolve().parent.parent / "docs" / "drawings"
+BOB_BOX = (151, 145, 361, 355)
+
+
+def _open(path) -> Image.Image:
+    with Image.open(path) as img:
+        img.load()
+        return img.copy()
+
+
+def _truth(name: str) -> np.ndarray:
+    return np.asarray(_open(DRAWINGS / f"{name}.hair.png").convert("L")) > 127
+
+
+def _rgb(path: Path) -> np.ndarray:
+    return np.asarray(_open(path).convert("RGB"), np.float64) / 255.0
+
+
+def _one_line_exit_2(capsys, argv, needle: str) -> None:
+    assert main([str(a) for a in argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and err.startswith("diffhair: error:") and needle in err, err
+
+
+@pytest.mark.parametrize("mode", ["color", "lines"])
+def test_segments_the_example_drawings(mode):
+    boxes = {"bob": BOB_BOX, "long": (161, 120, 351, 310), "swept": (150, 140, 330, 320)}
+    for name, box in boxes.items():
+        path = DRAWINGS / (f"{name}.lines.png" if mode == "lines" else f"{name}.{'jpg' if name == 'swept' else 'png'}")
+        seg = segment(_rgb(path), box, mode)
+        assert iou(seg.hair, _truth(name)) > (0.97 if mode == "color" else 0.95), name
+        assert seg.confidence > 0.9
+
+
+@pytest.mark.slow
+def test_segments_generated_illustrations():
+    """Backgrounds, black/white/skin-like hair, soft and airbrushed shading, glasses, collars,
+    headsets, tilt: the segmentation of generated drawings holds its tuning-range level, and the
+    old palette classification does not (the test can tell the two apart)."""
+    from diffhair.fit.target import HAIR, HIGHLIGHT, _classify_color
+
+    new, old = [], []
+    for seed in (3, 7, 11, 13, 20, 33):
+        d = generate(seed, 384, "color")
+        new.append(iou(segment(d.rgb, d.face_box, "color").hair, d.hair))
+        labels = _classify_color(d.rgb, d.face_box)[0]
+        old.append(iou((labels == HAIR) | (labels == HIGHLIGHT), d.hair))
+    assert np.mean(new) > 0.82 and min(new) > 0.65, new
+    assert np.mean(new) > np.mean(old) + 0.2, (new, old)
+
+
+@pytest.mark.slow
+def test_segments_generated_line_art():
+    scores = [iou(segment(d.rgb, d.face_box, "lines").hair, d.hair)
+              for d in (generate(s, 384, "lines") for s in (0, 2, 5))]
+    assert np.mean(scores) > 0.6, scores
+
+
+def test_finds_the_face_from_its_eyes():
+    """Tilted faces included; a drawing with no face (the example bob has no eyes) finds none."""
+    for seed in (0, 6, 20):  # 20 is tilted by 18 degrees
+        d = generate(seed, 512, "color")
+        face = find_face(d.rgb)
+        assert face is not None and box_iou(face.box, d.face_box) > 0.75, seed
+        assert abs(face.tilt_deg - d.traits["tilt_deg"]) < 3
+    assert find_face(_rgb(DRAWINGS / "bob.png")) is None
+
+
+def test_segment_cli_writes_the_mask_and_the_sheet(tmp_path, capsys):
+    out, sheet = tmp_path / "mask.png", tmp_path / "sheet.png"
+    assert main(["segment", str(DRAWINGS / "bob.png"), "--out", str(out), "--sheet", str(sheet),
+                 "--head-box", ",".join(map(str, BOB_BOX))]) == 0
+    said = capsys.readouterr().out
+    assert "head box 151,145,361,355 (given)" in said and "boundary on strong edges" in said
+    mask = _open(out)
+    assert mask.mode == "L" and mask.size == (512, 512)
+    assert iou(np.asarray(mask) > 127, _truth("bob")) > 0.97
+    assert _open(sheet).size == (3 * 512 + 16, 512)
+    # Without a box: the bob has no eyes, so the default framing, with a warning.
+    assert main(["segment", str(DRAWINGS / "bob.png"), "--out", str(out)]) == 0
+    said = capsys.readouterr().out
+    assert "warning: no face found" in said and "(default)" in said
+
+
+def test_segment_cli_finds_the_face_of_a_generated_drawing(tmp_path, capsys):
+    d = generate(6, 512, "color")
+    path = tmp_path / "d.png"
+    Image.fromarray(np.rint(d.rgb * 255).astype(np.uint8)).save(path)
+    assert main(["segment", str(path), "--out", str(tmp_path / "m.png")]) == 0
+    said = capsys.readouterr().out
+    assert "face found at" in said and "(found)" in said
+    box = [float(v) for v in said.split("head box ")[1].split(" ")[0].split(",")]
+    assert box_iou(box, d.face_box) > 0.75
+
+
+def _layers_of_bob() -> tuple[list[tuple[str, np.ndarray]], np.ndarray, np.ndarray]:
+    """bob.png as an artist keeps it: the face and background, the hair on its own layer (named
+    in Japanese), a ribbon over the hair, the lines on top."""
+    rgb = _rgb(DRAWINGS / "bob.png")
+    hair = _truth("bob")
+    ink = np.asarray(_open(DRAWINGS / "bob.lines.png").convert("L")) < 128
+    ribbon = np.zeros_like(hair)
+    ribbon[150:175, 300:340] = True
+    alpha = lambda m: m[..., None].astype(float)  # noqa: E731
+    return [
+        ("background", np.dstack([rgb, np.ones(hair.shape)])),
+        ("後ろ髪", np.dstack([rgb, alpha(hair)])),
+        ("Hair clip", np.dstack([np.broadcast_to([0.9, 0.2, 0.3], rgb.shape), alpha(ribbon)])),
+        ("線画", np.dstack([np.zeros_like(rgb), alpha(ink)])),
+        ("sketch", np.dstack([np.zeros_like(rgb), np.ones(hair.shape)])),  # hidden
+    ], hair & ~ribbon, ink
+
+
+def test_reads_hair_from_openraster_layers(tmp_path):
+    layers, visible_hair, ink = _layers_of_bob()
+    path = tmp_path / "bob.ora"
+    write_ora(path, layers, hidden=("sketch",))
+    lay = read_layered(path)
+    assert lay.hair_layers == ["後ろ髪"] and lay.line_layers == ["線画"]
+    assert np.array_equal(lay.hair, visible_hair)  # the clip over the hair is not hair
+    assert np.array_equal(lay.lines, ink)
+    assert lay.rgb.shape == (512, 512, 3) and lay.rgb.mean() > 0.5  # the hidden black sheet is not drawn
+    # --hair-layer names the hair instead: the clip as well.
+    lay = read_layered(path, ["後ろ髪", "HAIR CLIP"])
+    assert lay.hair.sum() > visible_hair.sum()
+
+
+def _psd(path: Path, names=("Bangs", "face")) -> np.ndarray:
+    from psd_tools import PSDImage
+    from psd_tools.api.layers import PixelLayer
+
+    psd = PSDImage.new("RGBA", (96, 80))
+    hair = np.zeros((80, 96), bool)
+    hair[10:50, 20:80] = True
+    face = np.zeros((80, 96), bool)
+    face[35:75, 30:70] = True
+    for name, m, c in ((names[0], hair, (120, 60, 30)), (names[1], face, (250, 220, 200))):
+        a = np.zeros((80, 96, 4), np.uint8)
+        a[m] = c + (255,)
+        PixelLayer.frompil(Image.fromarray(a, "RGBA"), psd, name=name)
+    psd.save(path)
+    return hair & ~face
+
+
+def test_reads_hair_from_psd_layers(tmp_path):
+    path = tmp_path / "d.psd"
+    visible = _psd(path)
+    lay = read_layered(path)
+    assert lay.hair_layers == ["Bangs"] and np.array_equal(lay.hair, visible)
+    assert np.allclose(lay.rgb[60, 50], np.array([250, 220, 200]) / 255, atol=0.02)  # the face is on top
+
+
+def test_bad_layered_files_and_masks_are_one_line_exit_2(tmp_path, capsys):
+    psd = tmp_path / "d.psd"
+    _psd(psd)
+    corrupt = tmp_path / "corrupt.psd"
+    corrupt.write_bytes(psd.read_bytes()[:200])
+    _one_line_exit_2(capsys, ["segment", corrupt, "--out", tmp_path / "m.png"], "cannot read the PSD file")
+    no_hair = tmp_path / "nohair.psd"
+    _psd(no_hair, names=("sky", "face"))
+    _one_line_exit_2(capsys, ["segment", no_hair, "--out", tmp_path / "m.png"], "no visible layer named for hair")
+    _one_line_exit_2(capsys, ["segment", psd, "--out", tmp_path / "m.png", "--hair-layer", "fringe"],
+                     "no visible layer or group named 'fringe'")
+    not_zip = tmp_path / "x.ora"
+    not_zip.write_bytes(b"not a zip")
+    _one_line_exit_2(capsys, ["segment", not_zip, "--out", tmp_path / "m.png"], "cannot read the OpenRaster file")
+    _one_line_exit_2(capsys, ["segment", DRAWINGS / "bob.png", "--out", tmp_path / "m.png", "--hair-layer", "x"],
+                     "has no layers")
+    _one_line_exit_2(capsys, ["segment", DRAWINGS / "bob.png", "--out", tmp_path / "m.jpg"], "expected a .png")
+    # Masks: another size, another mode, nothing white.
+    bob = DRAWINGS / "bob.png"
+    for name, img, needle in (("small.png", Image.new("L", (100, 100), 255), "the drawing is 512x512"),
+                              ("rgb.png", Image.new("RGB", (512, 512), (255, 255, 255)), "mode RGB"),
+                              ("black.png", Image.new("L", (512, 512), 0), "no white pixels")):
+        img.save(tmp_path / name)
+        _one_line_exit_2(capsys, ["fit", bob, "--out", tmp_path / "o", "--hair-mask", tmp_path / name], needle)
+
+
+@pytest.mark.slow
+def test_fit_takes_a_users_mask_and_a_layered_file(tmp_path, capsys):
+    """End to end from the CLI: the mask handed in is the hair the fit starts from (written back
+    as hair_mask.png and named in the report), and a layered file's hair layers likewise."""
+    small = ["--template", "bob", "--steps", "3", "--size", "64", "--head-box", ",".join(map(str, BOB_BOX))]
+    # A mask that is only the left half of the hair: the fit must take it, not find its own.
+    half = _truth("bob").copy()
+    half[:, 256:] = False
+    mask = tmp_path / "half.png"
+    Image.fromarray(half.astype(np.uint8) * 255).save(mask)
+    out = tmp_path / "fit-mask"
+    assert main(["fit", str(DRAWINGS / "bob.png"), "--out", str(out), "--hair-mask", str(mask), *small]) == 0
+    assert np.array_equal(np.asarray(_open(out / "hair_mask.png")) > 127, half)
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["segmentation"]["source"] == f"mask {mask}" and rep["head_box_source"] == "given"
+
+    layers, visible_hair, _ = _layers_of_bob()
+    ora = tmp_path / "bob.ora"
+    write_ora(ora, layers, hidden=("sketch",))
+    out = tmp_path / "fit-ora"
+    assert main(["fit", str(ora), "--out", str(out), *small]) == 0
+    assert np.array_equal(np.asarray(_open(out / "hair_mask.png")) > 127, visible_hair)
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["segmentation"]["source"] == "layers 後ろ髪"
+    assert "hair: layers 後ろ髪" in capsys.readouterr().out
