@@ -24,6 +24,8 @@ from skimage import color, filters, morphology
 EYE_SPACING, EYES_TO_CHIN = 0.42, 0.45
 #: Regions smaller than this share of the drawing are not a face.
 MIN_FACE_SHARE = 0.004
+#: The wider of the two closings that cut eyes off the fringe, as a share of the region's width.
+GAP_SHARE = 0.04
 
 
 @dataclass
@@ -74,6 +76,30 @@ def _eye_pair(holes: np.ndarray, width: float):
     return (left, right), best_score / width ** 2
 
 
+def _eyes(region: np.ndarray, gap: int, width: int):
+    """The eye pair of a region (see _eye_pair) with holes closed off by ``gap`` pixels, and the
+    filled region; None where none is found or the region is not a face's size for those eyes."""
+    pad = np.pad(region, gap)
+    closed = ndimage.binary_closing(pad, morphology.disk(gap))[gap:-gap, gap:-gap]
+    filled = ndimage.binary_fill_holes(closed | region)
+    # Opened: the bridge of a pair of glasses does not join the eyes into one hole.
+    holes = ndimage.binary_opening(filled & ~region, morphology.disk(min(gap, 3)))
+    lab, m = ndimage.label(holes)
+    sizes = np.bincount(lab.ravel(), minlength=m + 1)
+    # Eyes are holes of a few hundredths of the face, not the specks of a texture.
+    keep = (sizes > 1e-3 * filled.sum()) & (sizes < 0.12 * filled.sum())
+    keep[0] = False
+    found = _eye_pair(keep[lab], width)
+    if found is None:
+        return None
+    eyes, score = found
+    # A face's area is a few times the square of its eyes' spacing (more with the neck).
+    spacing = float(np.hypot(*(eyes[1] - eyes[0])))
+    if not 1.5 < filled.sum() / spacing ** 2 < 15:
+        return None
+    return eyes, score, filled
+
+
 def find_face(rgb: np.ndarray, mode: str = "color") -> Face | None:
     """The face of a drawing (float RGB), or None where no region has a pair of eyes."""
     h, w = rgb.shape[:2]
@@ -85,7 +111,7 @@ def find_face(rgb: np.ndarray, mode: str = "color") -> Face | None:
     border = np.zeros(n + 1, int)
     for edge in (regions[0], regions[-1], regions[:, 0], regions[:, -1]):
         border[np.unique(edge)] += 1
-    gap = max(2, round(0.006 * max(h, w)))
+    small = max(2, round(0.006 * max(h, w)))
     best = None
     for r in np.argsort(area[1:])[::-1][:6] + 1:
         # A face is a region of some size that is not the background (round three sides or more).
@@ -93,26 +119,16 @@ def find_face(rgb: np.ndarray, mode: str = "color") -> Face | None:
             continue
         sl = ndimage.find_objects((regions == r).astype(int))[0]
         region = regions[sl] == r
-        # Closed first: an eye touching the fringe by a pixel or two is still a hole.
-        closed = ndimage.binary_closing(np.pad(region, gap), morphology.disk(gap))[gap:-gap, gap:-gap]
-        filled = ndimage.binary_fill_holes(closed | region)
-        holes = filled & ~region
-        # Eyes are holes of a few hundredths of the face, not the specks of a texture.
-        # Opened: the bridge of a pair of glasses does not join the eyes into one hole.
-        holes = ndimage.binary_opening(holes, morphology.disk(gap))
-        lab, m = ndimage.label(holes)
-        sizes = np.bincount(lab.ravel(), minlength=m + 1)
-        keep = (sizes > 1e-3 * filled.sum()) & (sizes < 0.12 * filled.sum())
-        keep[0] = False
         width = sl[1].stop - sl[1].start
-        found = _eye_pair(keep[lab], width)
+        # An eye touching the fringe or a lock is not a hole of the region: a closing of a few
+        # pixels, then of a few hundredths of the region's width, cuts it off.
+        for gap in sorted({small, max(small, round(GAP_SHARE * width))}):
+            found = _eyes(region, gap, width)
+            if found is not None:
+                break
         if found is None:
             continue
-        eyes, score = found
-        # A face's area is a few times the square of its eyes' spacing (more with the neck).
-        spacing = float(np.hypot(*(eyes[1] - eyes[0])))
-        if not 1.5 < filled.sum() / spacing ** 2 < 15:
-            continue
+        eyes, score, filled = found
         offset = np.array([sl[0].start, sl[1].start], float)
         if best is None or score > best[0]:
             best = (score, filled, offset, eyes[0] + offset, eyes[1] + offset)

@@ -30,6 +30,16 @@ def compare_sheet(target_rgb: np.ndarray, composite: np.ndarray, coverage: np.nd
     return np.concatenate([target_rgb, gap, render, gap, overlay], axis=1)
 
 
+def box_outline(shape, box) -> np.ndarray:
+    """The one-pixel outline of a box (x0, y0, x1, y1) clipped to an image of ``shape``."""
+    h, w = shape[:2]
+    x0, y0, x1, y1 = (int(round(v)) for v in box)
+    x0, x1, y0, y1 = max(0, x0), min(w - 1, x1), max(0, y0), min(h - 1, y1)
+    frame = np.zeros((h, w), bool)
+    frame[y0:y1 + 1, [x0, x1]] = frame[[y0, y1], x0:x1 + 1] = True
+    return frame
+
+
 def segment_sheet(rgb: np.ndarray, hair: np.ndarray, head_box) -> np.ndarray:
     """drawing | the hair tinted and outlined over the faded drawing, the face box in green |
     the mask: enough to see at a glance what was taken for hair."""
@@ -37,13 +47,8 @@ def segment_sheet(rgb: np.ndarray, hair: np.ndarray, head_box) -> np.ndarray:
     overlay[hair] = 0.55 * overlay[hair] + 0.45 * np.array([1.0, 0.2, 0.6])
     grow = lambda m: m | np.roll(m, 1, 0) | np.roll(m, 1, 1)  # noqa: E731
     overlay[grow(boundary(hair))] = (0.9, 0.0, 0.5)
-    h, w = hair.shape
-    x0, y0, x1, y1 = (int(round(v)) for v in head_box)
-    x0, x1, y0, y1 = max(0, x0), min(w - 1, x1), max(0, y0), min(h - 1, y1)
-    frame = np.zeros((h, w), bool)
-    frame[y0:y1 + 1, [x0, x1]] = frame[[y0, y1], x0:x1 + 1] = True
-    overlay[grow(frame)] = (0.0, 0.7, 0.2)
-    gap = np.ones((h, 8, 3))
+    overlay[grow(box_outline(hair.shape, head_box))] = (0.0, 0.7, 0.2)
+    gap = np.ones((hair.shape[0], 8, 3))
     return np.concatenate([rgb, gap, overlay, gap, np.repeat(hair[..., None].astype(float), 3, 2)], axis=1)
 
 

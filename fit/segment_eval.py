@@ -38,7 +38,9 @@ def evaluate(seed: int, kind: str, size: int = 512) -> dict:
            "face_iou": box_iou(face.box, d.face_box) if face else 0.0,
            "traits": d.traits}
     row["iou_found_box"] = iou(segment(d.rgb, face.box, kind).hair, d.hair) if face else float("nan")
-    row["_sheet"] = (d.rgb, given.hair, d.hair, face.box if face else None, d.face_box)
+    half = lambda box: None if box is None else tuple(v / 2 for v in box)  # noqa: E731
+    row["_sheet"] = (d.rgb[::2, ::2], given.hair[::2, ::2], d.hair[::2, ::2], half(face.box if face else None),
+                     half(d.face_box))  # half size: a hundred rows stay small
     return row
 
 
@@ -47,6 +49,8 @@ def sheet(rows: list[dict], path: Path, columns: int = 6) -> None:
     found) in red and extras (found, not hair) in blue, the true face box in green and the found
     one in yellow."""
     from diffhair.io import save_png
+
+    from .report import box_outline
 
     cells = []
     for r in sorted(rows, key=lambda r: r["iou"]):
@@ -57,8 +61,9 @@ def sheet(rows: list[dict], path: Path, columns: int = 6) -> None:
         img[found & ~truth] = (0.1, 0.3, 0.95)
         for box, col in ((tbox, (0.0, 0.7, 0.0)), (fbox, (0.95, 0.8, 0.0))):
             if box is not None:
-                _rectangle(img, box, col)
-        cells.append(img[::2, ::2])
+                frame = box_outline(img.shape, box)
+                img[frame | np.roll(frame, 1, 0) | np.roll(frame, 1, 1)] = col
+        cells.append(img)
     h, w = cells[0].shape[:2]
     rows_n = -(-len(cells) // columns)
     out = np.ones((rows_n * (h + 4), columns * (w + 4), 3))
@@ -66,18 +71,6 @@ def sheet(rows: list[dict], path: Path, columns: int = 6) -> None:
         y, x = divmod(k, columns)
         out[y * (h + 4):y * (h + 4) + h, x * (w + 4):x * (w + 4) + w] = c
     save_png(path, out)
-
-
-def _rectangle(img: np.ndarray, box, col) -> None:
-    h, w = img.shape[:2]
-    x0, y0, x1, y1 = (int(round(v)) for v in box)
-    x0, x1 = np.clip([x0, x1 - 1], 0, w - 1)
-    y0, y1 = np.clip([y0, y1 - 1], 0, h - 1)
-    for t in range(2):
-        img[y0:y1 + 1, min(x0 + t, w - 1)] = col
-        img[y0:y1 + 1, max(x1 - t, 0)] = col
-        img[min(y0 + t, h - 1), x0:x1 + 1] = col
-        img[max(y1 - t, 0), x0:x1 + 1] = col
 
 
 def main(argv=None) -> int:

@@ -7,6 +7,8 @@ tests hold what was reached there; docs/fitting.md reports the held-out range.""
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -199,18 +201,26 @@ def test_bad_layered_files_and_masks_are_one_line_exit_2(tmp_path, capsys):
         _one_line_exit_2(capsys, ["fit", bob, "--out", tmp_path / "o", "--hair-mask", tmp_path / name], needle)
 
 
+def _fit(*args) -> subprocess.CompletedProcess:
+    """A small fit in a process of its own (the sizes of test_faults', so it shares their compiled
+    programs through the session's cache)."""
+    small = ["--template", "bob", "--steps", "3", "--size", "96", "--head-box", ",".join(map(str, BOB_BOX))]
+    return subprocess.run([sys.executable, "-m", "diffhair.cli", "fit", *map(str, args), *small],
+                          capture_output=True, text=True)
+
+
 @pytest.mark.slow
-def test_fit_takes_a_users_mask_and_a_layered_file(tmp_path, capsys):
+def test_fit_takes_a_users_mask_and_a_layered_file(tmp_path):
     """End to end from the CLI: the mask handed in is the hair the fit starts from (written back
     as hair_mask.png and named in the report), and a layered file's hair layers likewise."""
-    small = ["--template", "bob", "--steps", "3", "--size", "64", "--head-box", ",".join(map(str, BOB_BOX))]
     # A mask that is only the left half of the hair: the fit must take it, not find its own.
     half = _truth("bob").copy()
     half[:, 256:] = False
     mask = tmp_path / "half.png"
     Image.fromarray(half.astype(np.uint8) * 255).save(mask)
     out = tmp_path / "fit-mask"
-    assert main(["fit", str(DRAWINGS / "bob.png"), "--out", str(out), "--hair-mask", str(mask), *small]) == 0
+    r = _fit(DRAWINGS / "bob.png", "--out", out, "--hair-mask", mask)
+    assert r.returncode == 0, r.stderr
     assert np.array_equal(np.asarray(_open(out / "hair_mask.png")) > 127, half)
     rep = json.loads((out / "report.json").read_text())
     assert rep["segmentation"]["source"] == f"mask {mask}" and rep["head_box_source"] == "given"
@@ -219,8 +229,9 @@ def test_fit_takes_a_users_mask_and_a_layered_file(tmp_path, capsys):
     ora = tmp_path / "bob.ora"
     write_ora(ora, layers, hidden=("sketch",))
     out = tmp_path / "fit-ora"
-    assert main(["fit", str(ora), "--out", str(out), *small]) == 0
+    r = _fit(ora, "--out", out)
+    assert r.returncode == 0, r.stderr
     assert np.array_equal(np.asarray(_open(out / "hair_mask.png")) > 127, visible_hair)
     rep = json.loads((out / "report.json").read_text())
     assert rep["segmentation"]["source"] == "layers 後ろ髪"
-    assert "hair: layers 後ろ髪" in capsys.readouterr().out
+    assert "hair: layers 後ろ髪" in r.stdout
