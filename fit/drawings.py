@@ -15,7 +15,7 @@ mid-way, as the drawings in docs/drawings), ``face_box`` the face (cheek to chee
 width up from the chin), as ``--head-box`` means it. Everything is drawn at twice the size and
 box-filtered down, so edges are anti-aliased like a rasterised vector drawing.
 
-Tune on one range of seeds and report on another (docs/fitting.md says which).
+Tune on one range of seeds and report on another (``segment_eval`` and docs/fitting.md say which).
 """
 
 from __future__ import annotations

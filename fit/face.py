@@ -93,9 +93,10 @@ def _eyes(region: np.ndarray, gap: int, width: int):
     if found is None:
         return None
     eyes, score = found
-    # A face's area is a few times the square of its eyes' spacing (more with the neck).
+    # A face's area is a few times the square of its eyes' spacing (more with the neck, or
+    # with hair of the skin's colour).
     spacing = float(np.hypot(*(eyes[1] - eyes[0])))
-    if not 1.5 < filled.sum() / spacing ** 2 < 15:
+    if not 1.5 < filled.sum() / spacing ** 2 < 40:
         return None
     return eyes, score, filled
 

@@ -1,10 +1,12 @@
 """Measure ``segment`` and ``find_face`` on generated drawings with ground truth.
 
-    python -m diffhair.fit.segment_eval 1000 1100 --kind color --sheet worst.png
+    python -m diffhair.fit.segment_eval 2000 2060 --kind color --sheet worst.png
 
 prints, per seed, the hair IoU with the true face box, the face box found without one (IoU with
 the true box) and the hair IoU from that found box, then means and minima; the sheet shows the
-worst drawings first. Tune on seeds below 1000, report on 1000 and up (docs/fitting.md).
+worst drawings first. Seeds below 1000 are for tuning; 1000 to 1059 were a first held-out range,
+looked at once and since used to choose what to work on; 2000 and up are reported
+(docs/fitting.md), and a new range is due whenever one has been looked at to tune.
 """
 
 from __future__ import annotations

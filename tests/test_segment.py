@@ -192,6 +192,10 @@ def test_bad_layered_files_and_masks_are_one_line_exit_2(tmp_path, capsys):
     _one_line_exit_2(capsys, ["segment", DRAWINGS / "bob.png", "--out", tmp_path / "m.png", "--hair-layer", "x"],
                      "has no layers")
     _one_line_exit_2(capsys, ["segment", DRAWINGS / "bob.png", "--out", tmp_path / "m.jpg"], "expected a .png")
+    white = tmp_path / "white.png"
+    Image.new("RGB", (128, 128), (255, 255, 255)).save(white)
+    _one_line_exit_2(capsys, ["segment", white, "--out", tmp_path / "m.png"], "no hair found")
+    assert not (tmp_path / "m.png").exists()
     # Masks: another size, another mode, nothing white.
     bob = DRAWINGS / "bob.png"
     for name, img, needle in (("small.png", Image.new("L", (100, 100), 255), "the drawing is 512x512"),
