@@ -194,8 +194,9 @@ def _segment(args) -> int:
     box = parse_head_box(args.head_box, *size) if args.head_box else None
     src = open_source(args.drawing, args.mode, box, hair_layers=args.hair_layer)
     if not src.hair.any():
-        raise DiffhairError(f"{args.drawing}: no hair found in the drawing (give --head-box, the face's box, "
-                            f"if the one used is wrong)")
+        hint = "its hair layers are empty" if src.hair_source.startswith("layers") else \
+            "give --head-box, the face's box, if the one used is wrong"
+        raise DiffhairError(f"{args.drawing}: no hair found in the drawing ({hint})")
     print(f"head box {','.join(f'{v / src.scale:.0f}' for v in src.head_box)} ({src.box_source})")
     print(describe(src))
     save_mask(out, src.hair, size)

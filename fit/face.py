@@ -157,6 +157,10 @@ def find_face(rgb: np.ndarray, mode: str = "color") -> Face | None:
         chin = EYES_TO_CHIN * face_w
     cu, cv = centre_u, chin - 0.5 * face_w
     cx, cy = mid[1] + c * cu - s * cv, mid[0] + s * cu + c * cv
-    half = 0.5 * face_w
-    box = (max(0.0, cx - half), max(0.0, cy - half), min(float(w), cx + half), min(float(h), cy + half))
+    # Kept square (the camera reads a square as a sphere): moved inside the drawing, or where the
+    # face is larger than the drawing, the drawing's largest square.
+    side = min(face_w, float(w), float(h))
+    x0 = float(np.clip(cx - 0.5 * side, 0.0, w - side))
+    y0 = float(np.clip(cy - 0.5 * side, 0.0, h - side))
+    box = (x0, y0, x0 + side, y0 + side)
     return Face(box, float(np.degrees(tilt)), ((float(lx), float(ly)), (float(rx), float(ry))))

@@ -13,6 +13,7 @@ from diffhair.io import atomic_write_bytes, save_png
 from diffhair.style import Style, save_style
 
 from .metrics import boundary
+from .source import save_mask
 
 
 def compare_sheet(target_rgb: np.ndarray, composite: np.ndarray, coverage: np.ndarray, hair_mask: np.ndarray,
@@ -34,7 +35,8 @@ def box_outline(shape, box) -> np.ndarray:
     """The one-pixel outline of a box (x0, y0, x1, y1) clipped to an image of ``shape``."""
     h, w = shape[:2]
     x0, y0, x1, y1 = (int(round(v)) for v in box)
-    x0, x1, y0, y1 = max(0, x0), min(w - 1, x1), max(0, y0), min(h - 1, y1)
+    x0, x1 = int(np.clip(x0, 0, w - 1)), int(np.clip(x1, 0, w - 1))
+    y0, y1 = int(np.clip(y0, 0, h - 1)), int(np.clip(y1, 0, h - 1))
     frame = np.zeros((h, w), bool)
     frame[y0:y1 + 1, [x0, x1]] = frame[[y0, y1], x0:x1 + 1] = True
     return frame
@@ -76,7 +78,10 @@ def loss_plot(history: dict, path: Path) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
-def write_outputs(out: Path, target, style: Style, layers, rep: dict) -> None:
+def write_outputs(out: Path, target, style: Style, layers, rep: dict, drawing_size=None) -> None:
+    """Every output of a fit; ``hair_mask.png`` (what the fit took for hair) at ``drawing_size``,
+    the drawing's own, so that it can be corrected and handed back with --hair-mask."""
+    save_mask(out / "hair_mask.png", target.hair, drawing_size)
     comp = np.asarray(layers.composite)
     cov = np.asarray(layers.coverage)
     save_style(style, out / "style.json")
@@ -84,7 +89,6 @@ def write_outputs(out: Path, target, style: Style, layers, rep: dict) -> None:
     save_png(out / "hair.png", np.asarray(layers.hair))
     save_png(out / "outline.png", np.asarray(layers.outline))
     save_png(out / "highlight.png", np.asarray(layers.highlight))
-    save_png(out / "hair_mask.png", target.hair.astype(np.float64))  # what the fit took for hair
     bg = target.palette["background"][0] if target.palette.get("background") else (1.0, 1.0, 1.0)
     save_png(out / "compare.png", compare_sheet(target.rgb, comp, cov, target.hair, bg))
     loss_plot(rep["loss_history"], out / "loss.png")

@@ -463,7 +463,7 @@ def _finish(out: Path, target: Target, cand: Candidate, style: Style, hair, shad
         "options": {k: v for k, v in options.fingerprint(b"").items() if k not in ("drawing",)},
         "loss_history": {k: [float(hh[k]) for hh in history] for k in ("total",) + TERMS},
     }
-    report.write_outputs(out, target, style, layers, rep)
+    report.write_outputs(out, target, style, layers, rep, src.full_size)
     return FitResult(style, rep, target, layers)
 
 

@@ -7,7 +7,7 @@ learnt. From there the hair is grown over the drawing's regions:
     lines out (thin dark strokes: outlines, lashes, hatching) -> superpixels (SLIC) of the
     drawing without them -> seeds in the band above the face -> grow to neighbouring
     superpixels that continue the hair's colour (a small step from the one it grows from, and
-    near one of the hair's colours up to its shading) -> holes of the hair's hue filled
+    near one of the hair's colours up to its shading) -> holes of a hair colour filled
     (highlights), line pixels given to the nearest region, so boundaries fall mid-line.
 
 Line art has no colours: the hair is the regions the lines enclose (gaps closed) that touch the
@@ -317,6 +317,7 @@ def boundary_confidence(hair: np.ndarray, rgb: np.ndarray) -> float:
     from .metrics import boundary
 
     edge = boundary(hair)
+    edge[0] = edge[-1] = edge[:, 0] = edge[:, -1] = False  # hair running off the drawing shows no edge there
     if not edge.any():
         return 0.0
     lab = color.rgb2lab(rgb)
@@ -325,8 +326,8 @@ def boundary_confidence(hair: np.ndarray, rgb: np.ndarray) -> float:
     return float(strong[edge].mean())
 
 
-def flat_hair(rgb: np.ndarray, head_box) -> np.ndarray | None:
-    """The hair of a flat cel drawing by its palette (``target.classify_color``): exact to the
+def flat_hair(rgb: np.ndarray, head_box) -> np.ndarray:
+    """The hair of a flat cel drawing by its palette (``target._classify_color``): exact to the
     line's middle where the drawing is a few flat colours, lost on anything else."""
     from .target import HAIR, HIGHLIGHT, _classify_color
 
@@ -348,7 +349,7 @@ def segment(rgb: np.ndarray, head_box, mode: str = "color") -> Segmentation:
         hair, band, classes, allowed = _segment_color(small, box)
         hair = refine_rim(up(hair), rgb, classes, up(allowed), max(2, round(2 / k)))
         flat = flat_hair(rgb, head_box)
-        if flat is not None and iou(flat, hair) > AGREE:
+        if iou(flat, hair) > AGREE:
             hair = flat
     else:
         hair, band = _segment_lines(small, box)

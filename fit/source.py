@@ -72,16 +72,21 @@ def open_source(drawing: str | Path, mode: str = "color", head_box=None, hair_ma
     drawing = Path(drawing)
     lines = layer_hair = None
     if is_layered(drawing):
-        lay = read_layered(drawing, hair_layers, MAX_SIDE)
+        # Without named hair layers (or with a mask handed in) the composite is segmented.
+        lay = read_layered(drawing, hair_layers, MAX_SIDE, need_hair=bool(hair_layers))
         rgb, full = lay.rgb, (lay.rgb.shape[1], lay.rgb.shape[0])
         layer_hair, lines = lay.hair, lay.lines
         layer_names = ", ".join(lay.hair_layers)
+        if layer_hair is None and hair_mask is None:
+            log(f"warning: {drawing.name} has no layer named for hair; finding the hair in its composite "
+                f"(--hair-layer NAME names the hair layers)")
         scale = min(1.0, max_side / max(full))
         if scale < 1.0:
             size = (max(1, round(full[1] * scale)), max(1, round(full[0] * scale)))
             rgb = transform.resize(rgb, size + (3,), order=1, anti_aliasing=True)
-            layer_hair = _resized(layer_hair, size)
-            lines = None if lines is None else _resized(lines, size)
+            layer_hair = None if layer_hair is None else _resized(layer_hair, size)
+            # Thin strokes fade when shrunk: a line pixel is one a fifth covered by ink.
+            lines = None if lines is None else _resized(lines, size, 0.2)
     else:
         if hair_layers:
             raise DiffhairError(f"--hair-layer: {drawing} has no layers (it takes a .psd or .ora file)")
@@ -117,7 +122,7 @@ def describe(src: Source) -> str:
     line = (f"hair: {src.hair_source}, {src.hair.mean():.0%} of the drawing; {src.confidence:.0%} of its "
             f"boundary on strong edges")
     if src.confidence < LOW_CONFIDENCE and src.hair_source == "segmentation":
-        line += " (low: check the mask, or hand in your own with --hair-mask)"
+        line += " (low: check the mask, hair_mask.png of a fit, or hand in your own with --hair-mask)"
     return line
 
 
@@ -130,8 +135,8 @@ def save_mask(path: str | Path, hair: np.ndarray, size: tuple[int, int] | None =
     save_png(path, hair.astype(np.float64))
 
 
-def _resized(mask: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    return transform.resize(mask.astype(np.float64), size, order=1, anti_aliasing=True) > 0.5
+def _resized(mask: np.ndarray, size: tuple[int, int], cover: float = 0.5) -> np.ndarray:
+    return transform.resize(mask.astype(np.float64), size, order=1, anti_aliasing=True) > cover
 
 
 def _box_text(box, to_drawing: float) -> str:

@@ -2,29 +2,26 @@ import os
 import tempfile
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-# One compile cache for the CLI runs the session starts (fits share compiled steps).
+# One compile cache for the session and the CLI runs it starts (fits share compiled steps).
 os.environ.setdefault("DIFFHAIR_CACHE", tempfile.mkdtemp(prefix="diffhair-test-xla-"))
 # A size limit turns on JAX's file lock round the cache's reads and writes (it needs filelock):
 # without it a worker can read an entry another process is still writing, and XLA aborts.
 # Set in the environment, so the CLI runs the tests start lock it too.
 os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(16 << 30))
+# XLA compiles a module in one piece rather than in parallel parts: the test workers, which
+# compile hundreds of programs each, crashed inside XLA's compile (and once serialising the
+# result for the cache) a few times a run, never when run alone. Set in the environment, so the
+# CLI runs the tests start compile the same way.
+if "xla_cpu_parallel_codegen_split_count" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_parallel_codegen_split_count=1").strip()
 
+import jax  # noqa: E402
 import pytest  # noqa: E402
 
-import diffhair.cli  # noqa: E402
 from diffhair import build, template  # noqa: E402
 
-
-@pytest.fixture(autouse=True, scope="session")
-def _no_persistent_cache_in_the_test_process():
-    """Only the CLI runs a test starts (each a process of its own) share the persistent cache;
-    the test processes, which compile hundreds of programs each, keep theirs in memory: twice in
-    CI XLA aborted serialising an executable for the cache in a test process (not reproduced
-    alone), and writing every program costs time the suite does not win back."""
-    patch = pytest.MonkeyPatch()
-    patch.setattr(diffhair.cli, "_use_compile_cache", lambda: None)
-    yield
-    patch.undo()
+jax.config.update("jax_compilation_cache_dir", os.environ["DIFFHAIR_CACHE"])
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 
 @pytest.fixture(scope="session")

@@ -175,15 +175,71 @@ def test_reads_hair_from_psd_layers(tmp_path):
     assert np.allclose(lay.rgb[60, 50], np.array([250, 220, 200]) / 255, atol=0.02)  # the face is on top
 
 
+def test_psd_groups_clipping_and_worn_things(tmp_path):
+    """A hair group holds the base, a shade clipped to it (painted past the base: only what the
+    base covers counts) and a hair clip (worn on the hair, not hair, whatever its group)."""
+    from psd_tools import PSDImage
+    from psd_tools.api.layers import Group, PixelLayer
+
+    def layer(parent, name, mask, rgb):
+        a = np.zeros((80, 96, 4), np.uint8)
+        a[mask] = rgb + (255,)
+        return PixelLayer.frompil(Image.fromarray(a, "RGBA"), parent, name=name)
+
+    psd = PSDImage.new("RGBA", (96, 80))
+    layer(psd, "paper", np.ones((80, 96), bool), (255, 255, 255))
+    group = Group.new(psd, name="FrontHair")
+    base = np.zeros((80, 96), bool)
+    base[10:50, 20:80] = True
+    layer(group, "base", base, (120, 60, 30))
+    spill = np.zeros((80, 96), bool)
+    spill[40:60, 10:90] = True
+    layer(group, "shade", spill, (80, 40, 20)).clipping = True
+    clip = np.zeros((80, 96), bool)
+    clip[12:18, 60:70] = True
+    layer(group, "HairClip", clip, (250, 0, 0))
+    psd.save(tmp_path / "g.psd")
+    lay = read_layered(tmp_path / "g.psd")
+    assert lay.hair_layers == ["base", "shade"]
+    assert np.array_equal(lay.hair, base & ~clip)
+
+
+def test_a_layered_file_without_hair_names_is_segmented(tmp_path, capsys):
+    layers, _, _ = _layers_of_bob()
+    layers = [("Layer 2" if name == "後ろ髪" else name, rgba) for name, rgba in layers]
+    path = tmp_path / "unnamed.ora"
+    write_ora(path, layers, hidden=("sketch",))
+    out = tmp_path / "m.png"
+    assert main(["segment", str(path), "--out", str(out), "--head-box", ",".join(map(str, BOB_BOX))]) == 0
+    said = capsys.readouterr().out
+    assert "has no layer named for hair" in said and "hair: segmentation" in said
+    assert iou(np.asarray(_open(out)) > 127, _truth("bob")) > 0.9
+
+
+def test_drawings_over_the_working_side_keep_their_masks_at_full_size(tmp_path):
+    """Worked on downscaled, a drawing's given box and mask are scaled with it, and the mask
+    written back is at the drawing's size again (so it can be handed back with --hair-mask)."""
+    from diffhair.fit.source import open_source, save_mask
+
+    half = _truth("bob").copy()
+    half[:, 256:] = False
+    mask = tmp_path / "half.png"
+    Image.fromarray(half.astype(np.uint8) * 255).save(mask)
+    src = open_source(DRAWINGS / "bob.png", "color", BOB_BOX, mask, max_side=256, log=lambda *a: None)
+    assert src.rgb.shape == (256, 256, 3) and src.full_size == (512, 512)
+    assert np.allclose(src.head_box, np.array(BOB_BOX) / 2)
+    assert src.hair.shape == (256, 256) and iou(src.hair, half[::2, ::2]) > 0.97
+    save_mask(tmp_path / "back.png", src.hair, src.full_size)
+    back = _open(tmp_path / "back.png")
+    assert back.size == (512, 512) and iou(np.asarray(back) > 127, half) > 0.97
+
+
 def test_bad_layered_files_and_masks_are_one_line_exit_2(tmp_path, capsys):
     psd = tmp_path / "d.psd"
     _psd(psd)
     corrupt = tmp_path / "corrupt.psd"
     corrupt.write_bytes(psd.read_bytes()[:200])
     _one_line_exit_2(capsys, ["segment", corrupt, "--out", tmp_path / "m.png"], "cannot read the PSD file")
-    no_hair = tmp_path / "nohair.psd"
-    _psd(no_hair, names=("sky", "face"))
-    _one_line_exit_2(capsys, ["segment", no_hair, "--out", tmp_path / "m.png"], "no visible layer named for hair")
     _one_line_exit_2(capsys, ["segment", psd, "--out", tmp_path / "m.png", "--hair-layer", "fringe"],
                      "no visible layer or group named 'fringe'")
     not_zip = tmp_path / "x.ora"
