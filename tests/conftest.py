@@ -41,3 +41,23 @@ def pytest_collection_modifyitems(config, items):
                         if any(d.scope == "module" for d in info.name2fixturedefs.get(name, ())))
         if shared:
             item.add_marker(pytest.mark.xdist_group(f"{item.module.__name__}:{shared[0]}"))
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_handlecrashitem(crashitem, report, sched):
+    """A test whose xdist worker died (XLA crashes now and then in long-lived workers: see
+    XLA_FLAGS above) is run once more, alone, in a fresh process; its result is that run's, and
+    the crash is said in the report either way."""
+    import subprocess
+    import sys
+
+    run = subprocess.run([sys.executable, "-m", "pytest", "-q", "-n", "0", "-p", "no:cacheprovider", crashitem],
+                         capture_output=True, text=True)
+    said = f"{report.longrepr}; run again alone in a fresh process: exit {run.returncode}"
+    print(f"\n{said}", file=sys.stderr)
+    if run.returncode == 0:
+        report.outcome = "passed"
+        report.longrepr = None
+        report.sections.append(("worker crash", said))
+    else:
+        report.longrepr = f"{said}\n{run.stdout[-4000:]}\n{run.stderr[-2000:]}"
