@@ -8,10 +8,11 @@ os.environ.setdefault("DIFFHAIR_CACHE", tempfile.mkdtemp(prefix="diffhair-test-x
 # without it a worker can read an entry another process is still writing, and XLA aborts.
 # Set in the environment, so the CLI runs the tests start lock it too.
 os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(16 << 30))
-# XLA compiles a module in one piece rather than in parallel parts: the test workers, which
-# compile hundreds of programs each, crashed inside XLA's compile (and once serialising the
-# result for the cache) a few times a run, never when run alone. Set in the environment, so the
-# CLI runs the tests start compile the same way.
+# XLA compiles a module in one piece rather than in parallel parts. The test workers, which
+# compile hundreds of programs each, crash inside XLA now and then (compiling, serialising or
+# deserialising for the cache), never a test run alone; this did not stop it on its own (see
+# pytest_handlecrashitem below), the cause is not found. Set in the environment, so the CLI
+# runs the tests start compile the same way.
 if "xla_cpu_parallel_codegen_split_count" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_parallel_codegen_split_count=1").strip()
 
