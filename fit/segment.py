@@ -25,7 +25,8 @@ import numpy as np
 from scipy import ndimage
 from skimage import color, filters, morphology, segmentation, transform
 
-from .metrics import iou
+from .metrics import boundary, iou
+from .target import HAIR, HIGHLIGHT, _classify_color, _face_probe, _fill_from_regions, palette_clusters
 
 #: Longer side the segmentation works at (masks are returned at the drawing's size).
 WORK_SIDE = 256
@@ -71,14 +72,6 @@ def thin_dark(lab: np.ndarray, radius: int) -> np.ndarray:
     return (closed - L > 12) & (L < 0.8 * closed)
 
 
-def fill_from_nearest(values: np.ndarray, unknown: np.ndarray) -> np.ndarray:
-    """Each unknown pixel takes the value of the nearest known one."""
-    if not unknown.any() or unknown.all():
-        return values
-    _, (iy, ix) = ndimage.distance_transform_edt(unknown, return_indices=True)
-    return values[iy, ix]
-
-
 def seed_band(box, h: int, w: int) -> np.ndarray:
     """Pixels of the band round the top of the face box (the forehead, under the fringe)."""
     x0, y0, x1, y1 = box
@@ -89,19 +82,8 @@ def seed_band(box, h: int, w: int) -> np.ndarray:
             & (np.abs(xx + 0.5 - cx) <= BAND_HALF_WIDTH * f))
 
 
-def face_probe(box, h: int, w: int) -> tuple[slice, slice]:
-    """The lower middle of the face box: cheeks and chin, rarely covered by hair."""
-    x0, y0, x1, y1 = box
-    bw, bh = x1 - x0, y1 - y0
-    ys = slice(int(np.clip(y0 + 0.6 * bh, 0, h - 1)), int(np.clip(y0 + 0.85 * bh, 1, h)))
-    xs = slice(int(np.clip(x0 + 0.3 * bw, 0, w - 1)), int(np.clip(x0 + 0.7 * bw, 1, w)))
-    return ys, xs
-
-
 def main_colours(pix: np.ndarray, share: float) -> np.ndarray:
     """Lab colours that take at least ``share`` of the pixels ``pix`` (N, 3)."""
-    from .target import palette_clusters
-
     if len(pix) == 0:
         return np.zeros((0, 3))
     centres, index = palette_clusters(pix[:, None, :], merge=8.0, min_share=0.02)
@@ -132,7 +114,7 @@ def colour_classes(lab: np.ndarray, band: np.ndarray, box) -> dict:
     """The hair's colours (the band's main colours that are not the face's), the face's (the
     cheeks' main colours) and the background's (the border's, except hair running off it)."""
     h, w = lab.shape[:2]
-    ys, xs = face_probe(box, h, w)
+    ys, xs = _face_probe(box, h, w)
     face = main_colours(lab[ys, xs].reshape(-1, 3), 0.2)
     hair = main_colours(lab[band], MODEL_SHARE)
     not_face = class_distance(hair, face) > 5.0
@@ -213,7 +195,7 @@ def _segment_color(rgb: np.ndarray, box):
     h, w = rgb.shape[:2]
     lab = color.rgb2lab(filters.gaussian(rgb, sigma=0.7, channel_axis=-1))
     strokes = thin_dark(lab, 2)
-    clean = fill_from_nearest(lab, strokes)
+    clean = _fill_from_regions(lab, strokes)
     band = seed_band(box, h, w)
     classes = colour_classes(clean, band & ~strokes, box)
     labels, mean, pairs, on_line = _superpixels(clean, strokes)
@@ -254,7 +236,7 @@ def refine_rim(mask: np.ndarray, rgb: np.ndarray, classes: dict, allowed: np.nda
     mask = mask.copy()
     mask[own] = hair_like(lab[own], classes) & allowed[own]
     mask = ndimage.binary_opening(mask, iterations=1) | (mask & ~rim)
-    return fill_from_nearest(mask, lined)
+    return _fill_from_regions(mask, lined)
 
 
 def _adjacent_pairs(labels: np.ndarray) -> np.ndarray:
@@ -309,13 +291,11 @@ def _segment_lines(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray]:
                 todo.append(b)
     mask = grown[regions]
     # Lines and specks (hatching, gaps) go to the nearest region.
-    return fill_from_nearest(mask, (regions == 0) | (count[regions] < 2e-4 * h * w)), band
+    return _fill_from_regions(mask, (regions == 0) | (count[regions] < 2e-4 * h * w)), band
 
 
 def boundary_confidence(hair: np.ndarray, rgb: np.ndarray) -> float:
     """Share of the hair mask's boundary within a pixel of a strong colour edge."""
-    from .metrics import boundary
-
     edge = boundary(hair)
     edge[0] = edge[-1] = edge[:, 0] = edge[:, -1] = False  # hair running off the drawing shows no edge there
     if not edge.any():
@@ -329,8 +309,6 @@ def boundary_confidence(hair: np.ndarray, rgb: np.ndarray) -> float:
 def flat_hair(rgb: np.ndarray, head_box) -> np.ndarray:
     """The hair of a flat cel drawing by its palette (``target._classify_color``): exact to the
     line's middle where the drawing is a few flat colours, lost on anything else."""
-    from .target import HAIR, HIGHLIGHT, _classify_color
-
     labels, _, _ = _classify_color(rgb, head_box)
     return (labels == HAIR) | (labels == HIGHLIGHT)
 
