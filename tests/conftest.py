@@ -52,7 +52,8 @@ def pytest_handlecrashitem(crashitem, report, sched):
     import subprocess
     import sys
 
-    run = subprocess.run([sys.executable, "-m", "pytest", "-q", "-n", "0", "-p", "no:cacheprovider", crashitem],
+    nodeid = crashitem.split("@", 1)[0]  # loadgroup appends "@group" to the test's id
+    run = subprocess.run([sys.executable, "-m", "pytest", "-q", "-n", "0", "-p", "no:cacheprovider", nodeid],
                          capture_output=True, text=True)
     said = f"{report.longrepr}; run again alone in a fresh process: exit {run.returncode}"
     print(f"\n{said}", file=sys.stderr)

@@ -27,6 +27,19 @@ def headless_context():
             "on Debian or Ubuntu install libegl1 and libgl1-mesa-dri") from None
 
 
+_shared = None
+
+
+def shared_context():
+    """The process's one headless context, made on first use and kept: renderers made without a
+    context share it, so making many (a test session, a batch of renders) neither leaks a
+    context each (several MB with llvmpipe) nor creates and destroys driver state again."""
+    global _shared
+    if _shared is None:
+        _shared = headless_context()
+    return _shared
+
+
 def shader_source(name: str) -> str:
     """A shader's GLSL with ``#include "file"`` lines replaced by that file (one level), the
     constants both renderers share (:func:`diffhair.constants.glsl_defines`) defined after

@@ -38,7 +38,7 @@ from ..order import draw_order
 from ..constants import COVERAGE_CUT, ID_STEP, NEAR, STRIP_DEPTH_TOLERANCE, max_groups
 from ..render.highlight import link_groups, specular_groups, strip_segments
 from ..render.pipeline import Layers, Sharpness
-from .context import headless_context, shader_source
+from .context import shader_source, shared_context
 from .textures import RAMP_TEXELS, ramp_texture_data
 
 #: The JAX renderer's hard settings, which the GL pipeline reproduces (and two of them as host
@@ -112,8 +112,8 @@ def head_footprint(camera: Camera, head_center, head_radius: float) -> tuple[flo
 
 
 class GLRenderer:
-    """Renders one model's layout at one image size; ``ctx`` defaults to a headless EGL context
-    (a window passes its own)."""
+    """Renders one model's layout at one image size; ``ctx`` defaults to the process's shared
+    headless EGL context (a window passes its own)."""
 
     def __init__(self, layout: HairLayout, width: int, height: int, ctx=None):
         import moderngl
@@ -123,7 +123,7 @@ class GLRenderer:
         if need > MAX_BUFFER_BYTES:
             raise DiffhairError(f"OpenGL: {self.width}x{self.height} needs {need / 2**30:.1f} GiB of render targets "
                                 f"(at most {MAX_BUFFER_BYTES / 2**30:.0f}); render smaller, or with --backend jax")
-        self.ctx = ctx if ctx is not None else headless_context()
+        self.ctx = ctx if ctx is not None else shared_context()
         limit = int(self.ctx.info.get("GL_MAX_TEXTURE_SIZE", 16384))
         if max(self.width, self.height) + 2 * PAD > limit:
             raise DiffhairError(f"OpenGL: {self.width}x{self.height} is over this driver's {limit} px texture limit")
