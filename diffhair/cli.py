@@ -80,6 +80,18 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--sheet", metavar="SHEET.png", help="also an overlay sheet to check the mask at a glance")
     _drawing_arguments(g)
 
+    ev = sub.add_parser("eval", help="the generated-drawing benchmark: fit drawings with known hair, score them")
+    ev.add_argument("--generated", type=int, required=True, metavar="N", help="how many drawings")
+    ev.add_argument("--seed", type=int, default=3000,
+                    help="first drawing's seed (default 3000; below 1000 are for tuning, see docs/fitting.md)")
+    ev.add_argument("--out", default="diffhair-eval", metavar="DIR", help="output folder (default diffhair-eval)")
+    ev.add_argument("--mode", choices=("color", "lines"), default="color", help="cel drawings or line art")
+    ev.add_argument("--given", choices=("truth", "auto"), default="truth",
+                    help="truth: each fit is given the true hair mask and face box (the fitting alone, default); "
+                         "auto: both found in the drawing (the whole product)")
+    ev.add_argument("--steps", type=int, default=150, help="Adam steps a fit (default 150)")
+    ev.add_argument("--size", type=int, default=256, help="working resolution (default 256)")
+
     d = sub.add_parser("demo", help="fit the bundled example drawing")
     _fit_arguments(d, out_default="diffhair-demo")
 
@@ -139,10 +151,11 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(args) -> int:
     try:
-        if args.command in ("fit", "demo", "render", "animate", "view"):
+        if args.command in ("fit", "demo", "eval", "render", "animate", "view"):
             _use_compile_cache()
         return {"templates": _templates, "render": _render, "bench": _bench, "fit": _fit, "demo": _demo,
-                "animate": _animate, "view": _view, "export": _export, "segment": _segment}[args.command](args)
+                "animate": _animate, "view": _view, "export": _export, "segment": _segment,
+                "eval": _eval}[args.command](args)
     except DiffhairError as e:
         print(f"diffhair: error: {e}", file=sys.stderr)
         return 2
@@ -204,6 +217,14 @@ def _segment(args) -> int:
     if args.sheet:
         save_png(args.sheet, segment_sheet(src.rgb, src.hair, src.head_box))
         print(f"wrote {args.sheet}")
+    return 0
+
+
+def _eval(args) -> int:
+    from .fit.evaluate import EvalOptions, run_eval
+
+    run_eval(EvalOptions(count=args.generated, seed=args.seed, kind=args.mode, given=args.given, steps=args.steps,
+                         size=args.size), Path(args.out))
     return 0
 
 

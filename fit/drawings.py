@@ -35,6 +35,7 @@ HAIR, FACE, OTHER = 1, 2, 3  # owners of the fill regions (ground truth)
 class Drawing:
     rgb: np.ndarray  # (H, W, 3) float in [0, 1]
     hair: np.ndarray  # (H, W) bool, the visible hair
+    hair_lines: np.ndarray  # (H, W) bool, the drawn lines on and round the hair (no hatching): outline truth
     face_box: tuple[float, float, float, float]
     seed: int
     kind: str
@@ -300,9 +301,9 @@ def generate(seed: int, size: int = 512, kind: str = "color") -> Drawing:
     for p in front:
         cv.paint(cv.mask(p), fill, HAIR, ink)
     _accessories(cv, f, rng, skin, ink, traits)
-    rgb, hair = _finish(cv, rng, size, lines, traits)
+    rgb, hair, hair_lines = _finish(cv, rng, size, lines, traits)
     box = (centre[0] - face_w / 2, centre[1] - face_w / 2, centre[0] + face_w / 2, centre[1] + face_w / 2)
-    return Drawing(rgb, hair, tuple(float(v) for v in box), seed, kind, traits)
+    return Drawing(rgb, hair, hair_lines, tuple(float(v) for v in box), seed, kind, traits)
 
 
 def _face_features(cv: _Canvas, f: _Frame, rng, hair_rgb, ink, traits) -> None:
@@ -357,11 +358,14 @@ def _accessories(cv: _Canvas, f: _Frame, rng, skin, ink, traits) -> None:
         cv.paint(cv.mask(f(hand)), skin, OTHER, ink)
 
 
-def _finish(cv: _Canvas, rng, size: int, lines: bool, traits) -> tuple[np.ndarray, np.ndarray]:
+def _finish(cv: _Canvas, rng, size: int, lines: bool, traits) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     def down(a):
         return a.reshape(size, 2, size, 2, *a.shape[2:]).mean(axis=(1, 3))
 
     hair = down((cv.owner == HAIR).astype(float)) > 0.5
+    # Lines within a line's width of the hair: its silhouette and the edges of the locks drawn
+    # over it (the face's outline where it cuts the fringe too); hatching, added next, is shading.
+    hair_lines = (down(cv.ink) > 0.5) & ndimage.binary_dilation(hair, iterations=int(np.ceil(cv.lw / 2)) + 1)
     if lines:
         _hatching(cv, rng)
         paper = rng.uniform(0.9, 1.0)
@@ -379,7 +383,7 @@ def _finish(cv: _Canvas, rng, size: int, lines: bool, traits) -> tuple[np.ndarra
         buf = io.BytesIO()
         Image.fromarray(np.round(255 * rgb).astype(np.uint8)).save(buf, "JPEG", quality=q)
         rgb = np.asarray(Image.open(buf).convert("RGB"), float) / 255.0
-    return rgb, hair
+    return rgb, hair, hair_lines
 
 
 def _hatching(cv: _Canvas, rng) -> None:
