@@ -101,11 +101,14 @@ def head_camera(
     head_box: tuple[float, float, float, float] | None = None,
     yaw_deg: float = 0.0,
     pitch_deg: float = 0.0,
+    roll_deg: float = 0.0,
     distance: float = DEFAULT_DISTANCE,
     dtype=jnp.float32,
 ) -> Camera:
     """A camera orbiting the head (yaw about +y, pitch about the camera's x axis) whose image of
-    the head sphere fills ``head_box``.
+    the head sphere fills ``head_box``; ``roll_deg`` tilts the head in the image, clockwise (a
+    drawing's tilted head: the camera turns about its axis the other way, and a sphere's image
+    does not change).
 
     A sphere of radius r at distance d subtends a disc of radius f * r / sqrt(d^2 - r^2) pixels,
     so each focal length follows from the box's half extent on its axis.
@@ -118,6 +121,10 @@ def head_camera(
     direction = np.array([np.sin(yaw) * np.cos(pitch), np.sin(pitch), np.cos(yaw) * np.cos(pitch)])
     eye = c + distance * head_radius * direction
     rot = _look_rotation(c - eye, np.array([0.0, 1.0, 0.0]))
+    if roll_deg:
+        r = np.radians(roll_deg)
+        x, y = rot[0], rot[1]
+        rot = np.stack([np.cos(r) * x - np.sin(r) * y, np.sin(r) * x + np.cos(r) * y, rot[2]])
     d = distance * head_radius
     k = np.sqrt(d * d - head_radius**2) / head_radius
     focal = np.array([(x1 - x0) / 2 * k, (y1 - y0) / 2 * k])

@@ -29,6 +29,20 @@ def _size(text: str) -> tuple[int, int]:
     return parts[0], parts[1]
 
 
+def _angle(limit: float):
+    """An argparse type: a finite number of degrees within +-``limit``."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected degrees, got {text!r}") from None
+        if not -limit <= value <= limit:  # NaN fails this too
+            raise argparse.ArgumentTypeError(f"expected finite degrees from {-limit:g} to {limit:g}, got {text!r}")
+        return value
+
+    return parse
+
+
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="diffhair", description="Fit and render stylized cartoon hair (Shin, Haller, Mukundan 2006).")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -44,8 +58,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="gl: the real-time OpenGL pipeline (default); jax: the differentiable renderer at hard settings")
     r.add_argument("--layer", choices=LAYERS, default="composite")
     r.add_argument("--head-box", metavar="X0,Y0,X1,Y1", help="pixel box of the head sphere's outline")
-    r.add_argument("--yaw", type=float, default=0.0, help="camera yaw in degrees (default 0: front)")
-    r.add_argument("--pitch", type=float, default=0.0, help="camera pitch in degrees")
+    r.add_argument("--yaw", type=_angle(360), default=0.0, help="camera yaw in degrees (default 0: front)")
+    r.add_argument("--pitch", type=_angle(85), default=0.0, help="camera pitch in degrees, -85 to 85")
 
     a = sub.add_parser("animate", help="animate a style with spring-mass physics, write GIF or MP4")
     a.add_argument("style", metavar="STYLE.json")

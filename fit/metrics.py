@@ -13,6 +13,15 @@ def iou(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.sum(a & b) / union) if union else 1.0
 
 
+def box_iou(a, b) -> float:
+    """Intersection over union of two boxes ``(x0, y0, x1, y1)``."""
+    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = ix * iy
+    area = lambda r: (r[2] - r[0]) * (r[3] - r[1])  # noqa: E731
+    return float(inter / (area(a) + area(b) - inter))
+
+
 def boundary(mask: np.ndarray) -> np.ndarray:
     """Pixels of a mask that touch a pixel outside it (4-neighbourhood)."""
     mask = np.asarray(mask, bool)

@@ -171,7 +171,7 @@ class Candidate:
         self.shading0 = shading
         w, h = target.work_size
         self.camera = head_camera(w, h, head_center=self.style.head_center, head_radius=self.style.head_radius,
-                                  head_box=target.work_head_box())
+                                  head_box=target.work_cranium_box(), roll_deg=target.tilt_deg)
         weights = {**WEIGHTS[target.mode], **options.weights}
         maps = {k: jnp.asarray(v) for k, v in target.maps.items()}
         self.problem = Problem(self.layout, self.hair0, self.shading0, self.camera, maps,
@@ -216,7 +216,6 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
     options = options or FitOptions()
     t_start = time.perf_counter()
     out = Path(out)
-    _check_out(out)
     drawing = Path(drawing)
     if options.mode not in ("color", "lines"):
         raise DiffhairError(f"--mode {options.mode}: expected color or lines")
@@ -226,6 +225,8 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
         raise DiffhairError(f"--size {options.size}: expected 32 to 2048 working pixels")
     if options.template != "auto" and options.template not in TEMPLATES:
         raise DiffhairError(f"--template {options.template}: expected auto or one of {', '.join(TEMPLATES)}")
+    if not 0 <= options.seed < 2**32:
+        raise DiffhairError(f"--seed {options.seed}: expected 0 to {2**32 - 1}")
     src = open_source(drawing, options.mode, options.head_box, options.hair_mask, list(options.hair_layers) or None,
                       ANALYSIS_SIDE, log)
     full = src.full_size
@@ -234,12 +235,13 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
             f"outputs, at {src.rgb.shape[1]}x{src.rgb.shape[0]}")
     log(describe(src))
     target = prepare_target(src.rgb, options.mode, src.head_box, options.size, name=str(drawing), hair=src.hair,
-                            lines=src.lines)
+                            lines=src.lines, tilt_deg=src.tilt_deg)
+    _check_out(out)  # only once the options and the drawing (its box, its hair) are known to be good
     clock = _Clock(t_start)
     clock.lap("prepare")
     fingerprint = options.fingerprint(drawing.read_bytes())
 
-    ckpt = _load_checkpoint(out / CHECKPOINT, fingerprint) if resume else None
+    ckpt = _load_checkpoint(out / CHECKPOINT, fingerprint, options.steps) if resume else None
     if ckpt is not None and ckpt.get("phase", "main") == "trials":
         log("resuming: the interrupted fit had not started its main stage; starting again")
         ckpt = None
@@ -421,7 +423,7 @@ def _output_camera(target: Target, style: Style):
     """The fit's view at the drawing's size."""
     w, h = target.size
     return head_camera(w, h, head_center=style.head_center, head_radius=style.head_radius,
-                       head_box=target.head_box)
+                       head_box=target.cranium_box, roll_deg=target.tilt_deg)
 
 
 def _finish(out: Path, target: Target, cand: Candidate, style: Style, hair, shading, history, steps: dict,
@@ -450,6 +452,8 @@ def _finish(out: Path, target: Target, cand: Candidate, style: Style, hair, shad
         "output_size": [w, h],  # the drawing's, or smaller for drawings over ANALYSIS_SIDE (docs/limits.md)
         "working_size": list(target.work_size),
         "head_box": list(target.head_box),
+        "cranium_box": [round(v, 1) for v in target.cranium_box],  # the head sphere's image (fit/head.py)
+        "tilt_deg": round(target.tilt_deg, 1),  # the face's, from its eyes (0 where none were found)
         "head_box_source": src.box_source,  # given, found (face.py) or default
         "segmentation": {"source": src.hair_source, "confidence": src.confidence},
         "palette": {k: [list(map(float, c)) for c in v] for k, v in target.palette.items()
@@ -523,20 +527,42 @@ def _save_checkpoint(out: Path, cand: Candidate, history: list, step: int, finge
     atomic_write_bytes(out / CHECKPOINT, buf.getvalue())
 
 
-def _load_checkpoint(path: Path, fingerprint: dict) -> dict | None:
+def _load_checkpoint(path: Path, fingerprint: dict, steps: int) -> dict | None:
+    import zipfile
+
     if not path.exists():
         raise DiffhairError(f"--resume: no checkpoint at {path}")
     try:
-        with np.load(path, allow_pickle=False) as z:
+        with open(path, "rb") as f, np.load(f, allow_pickle=False) as z:  # closed even when not a zip
             meta = json.loads(bytes(z["meta"]).decode())
+            _check_checkpoint_meta(meta, steps)
             meta["p"] = [z[f"p{i}"] for i in range(meta["n_p"])]
             meta["s"] = [z[f"s{i}"] for i in range(meta["n_s"])]
-    except (OSError, ValueError, KeyError, json.JSONDecodeError) as e:
+    except (OSError, ValueError, KeyError, TypeError, UnicodeDecodeError, zipfile.BadZipFile, EOFError) as e:
         raise DiffhairError(f"--resume: {path} is not a diffhair checkpoint ({e})") from None
     if meta["fingerprint"] != fingerprint:
         diff = sorted(k for k in fingerprint if meta["fingerprint"].get(k) != fingerprint[k])
         raise DiffhairError(f"--resume: {path} belongs to another fit (differs in {', '.join(diff)})")
     return meta
+
+
+def _check_checkpoint_meta(meta, steps: int) -> None:
+    """A checkpoint's metadata as ``_save_checkpoint`` writes it, or ValueError/TypeError."""
+    if not isinstance(meta, dict):
+        raise TypeError(f"metadata is a JSON {type(meta).__name__}, not an object")
+    kinds = {"fingerprint": dict, "template": str, "step": int, "history": list, "phase": str, "n_p": int,
+             "n_s": int}
+    for key, kind in kinds.items():
+        if not isinstance(meta.get(key), kind) or isinstance(meta.get(key), bool):
+            raise TypeError(f"metadata {key!r} is missing or not a {kind.__name__}")
+    if meta["phase"] not in ("trials", "main"):
+        raise ValueError(f"metadata phase {meta['phase']!r}")
+    if not 0 <= meta["step"] <= steps or len(meta["history"]) != meta["step"]:
+        raise ValueError(f"step {meta['step']} with {len(meta['history'])} steps of history, of {steps}")
+    if not all(isinstance(h, dict) and all(isinstance(v, (int, float)) for v in h.values()) for h in meta["history"]):
+        raise TypeError("history entries are not objects of numbers")
+    if not (0 < meta["n_p"] < 1000 and 0 < meta["n_s"] < 1000):
+        raise ValueError(f"{meta['n_p']} parameter and {meta['n_s']} state arrays")
 
 
 def _restore(ckpt: dict, p, state):

@@ -20,16 +20,8 @@ import numpy as np
 
 from .drawings import generate
 from .face import find_face
-from .metrics import iou
+from .metrics import box_iou, iou
 from .segment import segment
-
-
-def box_iou(a, b) -> float:
-    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    inter = ix * iy
-    area = lambda r: (r[2] - r[0]) * (r[3] - r[1])  # noqa: E731
-    return float(inter / (area(a) + area(b) - inter))
 
 
 def evaluate(seed: int, kind: str, size: int = 512) -> dict:

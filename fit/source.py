@@ -22,6 +22,7 @@ from diffhair.errors import DiffhairError
 
 from .face import find_face
 from .layered import canvas_size, is_layered, read_layered
+from .metrics import box_iou
 from .segment import boundary_confidence, segment
 from .target import ANALYSIS_SIDE, MAX_SIDE, _checked_image, drawing_size, load_drawing
 
@@ -35,6 +36,7 @@ class Source:
     full_size: tuple[int, int]  # the drawing's (w, h)
     head_box: tuple[float, float, float, float]  # pixels of ``rgb``
     box_source: str  # given, found or default
+    tilt_deg: float  # the face's tilt in the image, clockwise (its eyes'), 0 where none was found
     hair: np.ndarray  # (h, w) bool
     hair_source: str  # segmentation, mask FILE or layers NAMES
     confidence: float  # share of the hair boundary on a strong edge of the drawing
@@ -94,10 +96,15 @@ def open_source(drawing: str | Path, mode: str = "color", head_box=None, hair_ma
         rgb = load_drawing(drawing, max_side)
     h, w = rgb.shape[:2]
     scale = w / full[0]
+    face = find_face(rgb, mode)
+    tilt = face.tilt_deg if face is not None else 0.0
     if head_box is not None:
         box, box_source = tuple(float(v) * scale for v in head_box), "given"
+        if face is not None and box_iou(face.box, box) < 0.3:  # its eyes are another face's
+            tilt = 0.0
+        elif abs(tilt) >= 1.0:
+            log(f"face tilted {tilt:+.0f} deg (its eyes)")
     else:
-        face = find_face(rgb, mode)
         if face is not None:
             box, box_source = face.box, "found"
             log(f"face found at {_box_text(box, 1 / scale)} (tilted {face.tilt_deg:+.0f} deg); "
@@ -114,7 +121,7 @@ def open_source(drawing: str | Path, mode: str = "color", head_box=None, hair_ma
         hair, hair_source = layer_hair, f"layers {layer_names}"
     else:
         hair, hair_source = segment(rgb, box, mode).hair, "segmentation"
-    return Source(rgb, full, box, box_source, hair, hair_source, boundary_confidence(hair, rgb), lines)
+    return Source(rgb, full, box, box_source, tilt, hair, hair_source, boundary_confidence(hair, rgb), lines)
 
 
 def describe(src: Source) -> str:

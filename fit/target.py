@@ -26,6 +26,8 @@ from skimage import color, filters, morphology, transform
 from diffhair.camera import default_head_box
 from diffhair.errors import DiffhairError
 
+from .head import cranium_box
+
 #: Largest drawing side accepted (SPEC 6); larger drawings are refused, not silently shrunk.
 MAX_SIDE = 8192
 #: Largest side a fit works and writes its outputs at: larger drawings are downscaled to it (and
@@ -118,7 +120,9 @@ class Target:
     rgb: np.ndarray  # (H, W, 3) the drawing
     labels: np.ndarray  # (H, W) BACKGROUND/SKIN/HAIR/HIGHLIGHT/LINE, lines given to a region
     lines: np.ndarray  # (H, W) bool, line pixels
-    head_box: tuple[float, float, float, float]
+    head_box: tuple[float, float, float, float]  # the face
+    cranium_box: tuple[float, float, float, float]  # what the head sphere's image fills (fit/head.py)
+    tilt_deg: float  # the head's tilt in the image, clockwise
     palette: dict  # role -> list of RGB colours (hair tones dark to light)
     work_size: tuple[int, int]  # (w, h) working resolution
     maps: dict  # working-size float32 maps, see prepare_target
@@ -135,9 +139,9 @@ class Target:
     def highlight(self) -> np.ndarray:
         return self.labels == HIGHLIGHT
 
-    def work_head_box(self) -> tuple[float, float, float, float]:
+    def work_cranium_box(self) -> tuple[float, float, float, float]:
         sx, sy = self.work_size[0] / self.size[0], self.work_size[1] / self.size[1]
-        x0, y0, x1, y1 = self.head_box
+        x0, y0, x1, y1 = self.cranium_box
         return (x0 * sx, y0 * sy, x1 * sx, y1 * sy)
 
 
@@ -366,7 +370,8 @@ def pyramid(mask: np.ndarray, levels: int = LEVELS) -> list[np.ndarray]:
 
 
 def prepare_target(rgb: np.ndarray, mode: str = "color", head_box=None, size: int = 256,
-                   name: str = "drawing", hair: np.ndarray | None = None, lines: np.ndarray | None = None) -> Target:
+                   name: str = "drawing", hair: np.ndarray | None = None, lines: np.ndarray | None = None,
+                   tilt_deg: float = 0.0) -> Target:
     """Classify the drawing and build the working-size maps:
 
     ``hair`` (L, h, w) pyramid of the hair mask; ``highlight`` (L, h, w) likewise; ``lines`` line
@@ -419,4 +424,5 @@ def prepare_target(rgb: np.ndarray, mode: str = "color", head_box=None, size: in
     maps = {k: np.asarray(v, np.float32) for k, v in maps.items()}
     palette.pop("flat", None)
     palette.pop("skin_lit", None)
-    return Target(mode, rgb, labels, lines, box, palette, (ww, wh), maps)
+    return Target(mode, rgb, labels, lines, box, cranium_box(box, hair, tilt_deg), float(tilt_deg), palette, (ww, wh),
+                  maps)

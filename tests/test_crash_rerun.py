@@ -26,7 +26,7 @@ def test_a_crashed_test_is_decided_by_a_fresh_run_alone(tmp_path, always):
     shutil.copy(Path(__file__).with_name("conftest.py"), tmp_path / "conftest.py")
     (tmp_path / "test_dies.py").write_text(DIES)
     env = dict(__import__("os").environ, CRASH_FLAG=str(tmp_path / "crashed"), CRASH_ALWAYS=str(int(always)))
-    run = subprocess.run([sys.executable, "-m", "pytest", "-q", "-n", "2", "--dist", "loadgroup",
+    run = subprocess.run([sys.executable, "-m", "pytest", "-q", "-n", "2", "--dist", "loadgroup", "--max-worker-restart", "1",
                           "-p", "no:cacheprovider", "--rootdir", str(tmp_path), str(tmp_path)],
                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
     out = run.stdout + run.stderr

@@ -91,7 +91,7 @@ def test_bad_images_through_fit_are_one_line_and_write_nothing(tmp_path, capsys)
             out = tmp_path / f"out-{name}"
             code = main(["fit", str(path), "--out", str(out), *box])
             _one_line_exit_2(code, capsys.readouterr().err.strip().splitlines(), needle)
-            assert not out.exists() or not any(out.iterdir()), name
+            assert not out.exists(), name  # the folder is made only once the drawing reads
     # The console script itself, once: the same line on stderr, no traceback.
     path, needle = _bad_images(tmp_path)["bomb.png"]
     _one_line_exit_2(*_cli("fit", path, "--out", tmp_path / "o"), needle)
@@ -272,7 +272,64 @@ def test_a_head_box_outside_the_image(tmp_path, capsys):
         except SystemExit as e:  # argparse's own errors exit from inside main
             code = e.code
         _one_line_exit_2(code, capsys.readouterr().err.strip().splitlines(), "--head-box")
-    assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())
+    assert not (tmp_path / "o").exists()
+
+
+def test_bad_options_are_one_line_before_anything_is_written(tmp_path, capsys):
+    drawing = DRAWINGS / "bob.png"
+    for argv, needle in ((["--seed", "-1"], "--seed -1"), (["--seed", str(2**32)], "--seed"),
+                         (["--steps", "0"], "--steps 0"), (["--size", "8"], "--size 8")):
+        code = main(["fit", str(drawing), "--out", str(tmp_path / "o"), *argv])
+        _one_line_exit_2(code, capsys.readouterr().err.strip().splitlines(), needle)
+    assert not (tmp_path / "o").exists()
+
+
+def test_render_angles_must_be_finite_and_in_range(tmp_path, capsys):
+    style = tmp_path / "bob.json"
+    save_style(template("bob"), style)
+    for backend in ("jax", "gl"):
+        for argv in (["--yaw", "nan"], ["--yaw", "inf"], ["--yaw", "-inf"], ["--pitch", "90"], ["--pitch", "nan"],
+                     ["--yaw", "ten"]):
+            out = tmp_path / "r.png"
+            try:
+                code = main(["render", str(style), "--out", str(out), "--size", "32", "--backend", backend, *argv])
+            except SystemExit as e:  # argparse's own errors exit from inside main
+                code = e.code
+            _one_line_exit_2(code, capsys.readouterr().err.strip().splitlines(), argv[0])
+            assert not out.exists()
+
+
+@pytest.mark.parametrize("damage", ["random bytes", "half a file", "meta a list", "meta without step",
+                                    "step past the end", "history of strings"])
+def test_a_damaged_checkpoint_is_one_line_on_resume(tmp_path, capsys, damage):
+    """What --resume finds in checkpoint.npz is checked before any of it is used."""
+    from diffhair.fit.run import CHECKPOINT, FitOptions
+
+    out = tmp_path / "o"
+    out.mkdir()
+    good = {"fingerprint": FitOptions(head_box=BOB_BOX).fingerprint((DRAWINGS / "bob.png").read_bytes()),
+            "template": "bob", "step": 2, "history": [{"total": 1.0}, {"total": 0.9}], "phase": "main",
+            "n_p": 1, "n_s": 1}
+    meta = dict(good)
+    if damage == "meta a list":
+        meta = [1, 2]
+    elif damage == "meta without step":
+        del meta["step"]
+    elif damage == "step past the end":
+        meta.update(step=500, history=[{"total": 1.0}] * 500)
+    elif damage == "history of strings":
+        meta["history"] = ["a", "b"]
+    buf = io.BytesIO()
+    np.savez(buf, meta=np.frombuffer(json.dumps(meta).encode(), np.uint8), p0=np.zeros(3), s0=np.zeros(3))
+    data = buf.getvalue()
+    if damage == "random bytes":
+        data = np.random.default_rng(0).bytes(2000)
+    elif damage == "half a file":
+        data = data[: len(data) // 2]
+    (out / CHECKPOINT).write_bytes(data)
+    code = main(["fit", str(DRAWINGS / "bob.png"), "--out", str(out), "--head-box", ",".join(map(str, BOB_BOX)),
+                 "--resume"])
+    _one_line_exit_2(code, capsys.readouterr().err.strip().splitlines(), "is not a diffhair checkpoint")
 
 
 def test_unwritable_output_folders(tmp_path):

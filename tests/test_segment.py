@@ -21,7 +21,7 @@ from diffhair.fit.face import find_face
 from diffhair.fit.layered import read_layered, write_ora
 from diffhair.fit.metrics import iou
 from diffhair.fit.segment import segment
-from diffhair.fit.segment_eval import box_iou
+from diffhair.fit.metrics import box_iou
 
 DRAWINGS = Path(__file__).resolve().parent.parent / "docs" / "drawings"
 BOB_BOX = (151, 145, 361, 355)

@@ -1,0 +1,59 @@
+"""The head a fit stands on: the anime cranium, fitted from the face box and the hair mask.
+
+The face box is the face, cheek to cheek with its bottom at the chin (SPEC 5); an anime skull is
+larger than that face and rises well above it. The model's head sphere is the cranium: its image
+is a disc whose bottom touches the chin, as large as the hair drawn round it allows. Along rays
+fanning upwards from the disc's centre, the hair's farthest pixel must lie at least a shell of
+hair (``SHELL`` radii) outside the disc on most rays (all but the lowest ``QUANTILE``: the gaps
+between spikes and a ribbon or a cut-out do not shrink it, an ahoge or a spike does not grow it).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: The cranium disc's radius, in face widths: searched between these (a round-headed chibi to a
+#: tall anime skull); the smallest where the hair says nothing.
+RADIUS_RANGE = (0.5, 0.8)
+#: Hair lies at least this many radii outside the skull (its volume).
+SHELL = 0.2
+#: The share of rays that may stop short of the shell (between spikes, under a ribbon).
+QUANTILE = 0.2
+#: Rays from straight up to this many degrees either side.
+FAN_DEG = 75.0
+
+
+def cranium_box(face_box, hair: np.ndarray, tilt_deg: float = 0.0) -> tuple[float, float, float, float]:
+    """The square box (pixels of ``hair``) that the cranium's image fills, from the face box
+    ``(x0, y0, x1, y1)``, the hair mask and the face's tilt (clockwise, degrees): the disc sits
+    on the chin along the tilted face's up direction."""
+    x0, y0, x1, y1 = (float(v) for v in face_box)
+    width = x1 - x0
+    t = np.radians(tilt_deg)
+    up = np.array([np.sin(t), -np.cos(t)])  # image x right, y down
+    chin = np.array([0.5 * (x0 + x1), 0.5 * (y0 + y1)]) - 0.5 * width * up
+    radius = _largest_radius(chin, up, width, np.asarray(hair, bool))
+    cx, cy = chin + radius * up
+    return (float(cx - radius), float(cy - radius), float(cx + radius), float(cy + radius))
+
+
+def _largest_radius(chin: np.ndarray, up: np.ndarray, width: float, hair: np.ndarray) -> float:
+    h, w = hair.shape
+    lo, hi = RADIUS_RANGE
+    phi = np.radians(np.linspace(-FAN_DEG, FAN_DEG, 31))
+    c, s = np.cos(phi), np.sin(phi)
+    fan = np.stack([c * up[0] - s * up[1], s * up[0] + c * up[1]], axis=1)  # ``up`` turned by phi
+    t = np.arange(0.0, 2.5 * hi * width, 1.0)  # steps of one pixel along each ray
+    best = lo * width
+    for radius in np.linspace(lo, hi, 31) * width:
+        pts = chin + radius * up + t[None, :, None] * fan[:, None, :]
+        ix, iy = np.round(pts[..., 0]).astype(int), np.round(pts[..., 1]).astype(int)
+        inside = (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h)
+        on = np.zeros(ix.shape, bool)
+        on[inside] = hair[iy[inside], ix[inside]]
+        reached = np.where(on.any(axis=1), (on * t[None, :]).max(axis=1), np.nan)
+        if np.isnan(reached).mean() > 0.7:  # hardly any hair above the face: nothing to go by
+            return best
+        if np.nanquantile(reached, QUANTILE) >= (1.0 + SHELL) * radius:
+            best = radius
+    return float(best)
