@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import io
 import os
 import tempfile
@@ -12,22 +13,26 @@ import numpy as np
 from .errors import DiffhairError
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename, so a
-    crash never leaves a truncated file behind."""
+@contextlib.contextmanager
+def atomic_path(path: Path):
+    """A temporary file beside ``path`` for the caller (or a program it starts) to write; on a
+    clean exit it is synced and renamed over ``path`` and the folder synced, so a crash never
+    leaves a truncated file behind (and the rename survives a power cut); on an error it is
+    removed."""
     path = Path(path)
     folder = path.parent if str(path.parent) else Path(".")
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
+        os.close(fd)
     except OSError as e:
         raise DiffhairError(f"{path}: cannot write here ({e.strerror or e})") from None
     try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
+        yield Path(tmp)
+        with open(tmp, "rb+") as f:
             os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; outputs get the usual mode
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; outputs get the usual mode
         os.replace(tmp, path)
+        _sync_folder(folder)
     except OSError as e:
         _remove_quietly(tmp)
         raise DiffhairError(f"{path}: cannot write ({e.strerror or e})") from None
@@ -36,10 +41,41 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
         raise
 
 
-def _umask() -> int:
-    mask = os.umask(0)
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (:func:`atomic_path`)."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            f.write(data)
+
+
+def _process_umask() -> int:
+    """The umask, read without changing it where Linux says it (another thread could create a
+    file in the moment a set-and-restore leaves it at 0); at import otherwise."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0o022)
     os.umask(mask)
     return mask
+
+
+_UMASK = _process_umask()
+
+
+def _sync_folder(folder: Path) -> None:
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:  # some file systems cannot sync a folder: the rename is still atomic
+        pass
+    finally:
+        os.close(fd)
 
 
 def _remove_quietly(p: str) -> None:

@@ -69,3 +69,42 @@ def test_the_command_line_offers_every_motion_the_physics_has():
     from diffhair import cli, physics
 
     assert cli.MOTIONS == physics.MOTIONS
+
+
+def test_a_gif_too_large_for_memory_is_refused_before_rendering(tmp_path, capsys):
+    style = tmp_path / "s.json"
+    main(["templates", "--export", "bob", str(style)])
+    out = tmp_path / "big.gif"
+    assert main(["animate", str(style), "--out", str(out), "--frames", "2000", "--size", "4096"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "GiB of frames in memory" in err and ".mp4" in err
+    assert list(tmp_path.iterdir()) == [style]
+
+
+@pytest.mark.parametrize("suffix", [".gif", ".mp4"])
+def test_an_interrupted_animation_leaves_no_file_and_no_encoder(tmp_path, monkeypatch, suffix):
+    import diffhair.animate as animate
+
+    real = animate.simulate
+    started = []
+
+    def stops_at_frame_3(*a, **k):
+        for i, frame in enumerate(real(*a, **k)):
+            if i == 3:
+                raise KeyboardInterrupt
+            yield frame
+
+    popen = __import__("subprocess").Popen
+
+    def spy(*a, **k):
+        started.append(popen(*a, **k))
+        return started[-1]
+
+    monkeypatch.setattr(animate, "simulate", stops_at_frame_3)
+    monkeypatch.setattr("subprocess.Popen", spy)
+    with pytest.raises(KeyboardInterrupt):
+        render_animation(template("bob"), tmp_path / f"a{suffix}", frames=8, size=(64, 64))
+    assert list(tmp_path.iterdir()) == []
+    encoders = [p for p in started if "rawvideo" in p.args]
+    assert len(encoders) == (suffix == ".mp4")
+    assert all(p.poll() is not None for p in encoders)  # ffmpeg was stopped, not left running

@@ -119,3 +119,17 @@ def test_a_process_killed_in_the_middle_of_writing_leaves_the_old_file(tmp_path)
     # What a kill leaves is a hidden temporary file, never a truncated output.
     leftovers = [p.name for p in tmp_path.iterdir() if p.name != "render.png"]
     assert all(name.startswith(".render.png.") and name.endswith(".tmp") for name in leftovers), leftovers
+
+
+def test_atomic_writes_never_touch_the_umask_and_give_the_usual_mode(tmp_path, monkeypatch):
+    """Setting the umask to read it would leave it at 0 for a moment, for every thread."""
+    import diffhair.io as dio
+
+    def no(*_):
+        raise AssertionError("os.umask called while writing")
+
+    monkeypatch.setattr(os, "umask", no)
+    path = tmp_path / "a.bin"
+    atomic_write_bytes(path, b"data")
+    assert path.read_bytes() == b"data"
+    assert path.stat().st_mode & 0o777 == 0o666 & ~dio._UMASK
