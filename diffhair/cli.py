@@ -179,6 +179,19 @@ def _run(args) -> int:
     except MemoryError:  # past what docs/limits.md measured: still one line, not a traceback
         print(f"diffhair: error: out of memory running {args.command} (see docs/limits.md)", file=sys.stderr)
         return 2
+    except Exception as e:
+        if not _xla_out_of_memory(e):
+            raise
+        said = str(e).splitlines()[0] if str(e) else "RESOURCE_EXHAUSTED"
+        print(f"diffhair: error: out of memory running {args.command}: {said[:160]} (see docs/limits.md)",
+              file=sys.stderr)
+        return 2
+
+
+def _xla_out_of_memory(e: BaseException) -> bool:
+    """XLA's allocation failures are runtime errors whose status says RESOURCE_EXHAUSTED (a host
+    or device buffer it could not allocate), not Python's MemoryError."""
+    return type(e).__name__ in ("JaxRuntimeError", "XlaRuntimeError") and "RESOURCE_EXHAUSTED" in str(e)
 
 
 def _fit(args, drawing=None, head_box=None) -> int:

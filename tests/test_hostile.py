@@ -459,3 +459,45 @@ def test_running_out_of_memory_is_one_line(tmp_path, monkeypatch, capsys):
     assert main(["export", str(style), "--out", str(tmp_path / "x.glb")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["diffhair: error: out of memory running export (see docs/limits.md)"]
+
+
+def test_an_xla_allocation_failure_is_one_line(tmp_path, capsys, monkeypatch):
+    """What XLA raises when a buffer cannot be had: its runtime error with RESOURCE_EXHAUSTED
+    (the real class and message: ``jnp.ones(1 << 34)`` under ``ulimit -v 6000000`` says this)."""
+    import jax
+
+    import diffhair.render
+
+    style = tmp_path / "s.json"
+    save_style(template("bob"), style)
+
+    def exhausted(*args, **kwargs):
+        raise jax.errors.JaxRuntimeError("RESOURCE_EXHAUSTED: Out of memory allocating 68719476736 bytes.")
+
+    monkeypatch.setattr(diffhair.render, "Renderer", exhausted)
+    assert main(["render", str(style), "--out", str(tmp_path / "x.png"), "--backend", "jax"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["diffhair: error: out of memory running render: RESOURCE_EXHAUSTED: Out of memory allocating "
+                   "68719476736 bytes. (see docs/limits.md)"]
+    # Other runtime errors are bugs, and keep their traceback.
+    monkeypatch.setattr(diffhair.render, "Renderer", lambda *a, **k: (_ for _ in ()).throw(
+        jax.errors.JaxRuntimeError("INTERNAL: something else")))
+    with pytest.raises(jax.errors.JaxRuntimeError):
+        main(["render", str(style), "--out", str(tmp_path / "x.png"), "--backend", "jax"])
+
+
+def test_a_render_whose_plan_is_past_the_memory_limit_is_refused_in_one_line(tmp_path):
+    """Strands 50 head radii wide (accepted by the format) make every splat cover the image: the
+    JAX renderer's plan says how much that needs and refuses it, instead of growing past 6 GB."""
+    data = json.loads(json.dumps(__import__("diffhair.style", fromlist=["style_to_dict"]).style_to_dict(template("long"))))
+    for strand in data["strands"]:
+        strand["width"] = 50.0
+    wide = tmp_path / "wide.json"
+    wide.write_text(json.dumps(data))
+    out = tmp_path / "x.png"
+    code, err = _cli("render", wide, "--out", out, "--backend", "jax", "--size", "512")
+    _one_line_exit_2(code, err, "GiB limit (DIFFHAIR_MAX_GB)")
+    assert not out.exists()
+    # The same style at a size the limit allows renders, and the GL backend draws it at 512.
+    assert _cli("render", wide, "--out", out, "--backend", "jax", "--size", "96")[0] == 0
+    assert _cli("render", wide, "--out", out, "--backend", "gl", "--size", "512")[0] == 0

@@ -242,6 +242,37 @@ def _larger(a: RenderConfig, b: RenderConfig) -> RenderConfig:
 #: what a pixel costs it, about, at large sizes.
 MAX_PIXELS = 4096 * 4096
 BYTES_PER_PIXEL = 250
+#: What a render's tile rows cost, per pixel slot of a row (measured: peak memory grows by 16 to
+#: 18 bytes for each slot as strands widen; docs/limits.md), and the most one render may plan:
+#: past it the renderer refuses rather than be killed (DIFFHAIR_MAX_GB sets it).
+BYTES_PER_ROW_SLOT = 18
+MAX_BYTES = 4 << 30
+
+
+def estimated_bytes(config: RenderConfig) -> int:
+    """Memory one render of these static sizes needs beyond the JAX runtime, about: the rows'
+    pixel slots (splats x tile pixels) and the full-size images."""
+    slots = (config.max_rows * config.chunk + config.strip_max_rows * config.strip_chunk) * TILE * TILE
+    return int(BYTES_PER_ROW_SLOT * slots + BYTES_PER_PIXEL * config.width * config.height)
+
+
+def memory_limit() -> int:
+    import os
+
+    try:
+        return int(float(os.environ["DIFFHAIR_MAX_GB"]) * 2**30)
+    except (KeyError, ValueError):
+        return MAX_BYTES
+
+
+def check_memory(config: RenderConfig, what: str = "JAX renderer") -> None:
+    """Refuse, in one line, a plan past :func:`memory_limit`."""
+    need, limit = estimated_bytes(config), memory_limit()
+    if need > limit:
+        raise DiffhairError(
+            f"{what}: this view needs about {need / 2**30:.1f} GiB ({config.max_rows * config.chunk:,} splat-tile "
+            f"pairs: strands very wide on screen), over the {limit / 2**30:.1f} GiB limit (DIFFHAIR_MAX_GB); render "
+            f"with --backend gl, smaller, or with narrower strands")
 
 # Module-level jits: every Renderer of the same sizes reuses one compile.
 _render_jit = jax.jit(render_layers, static_argnums=1)
@@ -289,8 +320,9 @@ class Renderer:
         st = {k: int(v) for k, v in self._probe(self.layout, roomy, hair, shading, camera, sharp,
                                           self.order(hair, camera)).items()}
         up = lambda x, m=1: int(m * math.ceil(max(x, 1) * headroom / m))  # noqa: E731
+        most = max(TileGrid(c.width, c.height).nx, TileGrid(c.width, c.height).ny)  # no footprint spans more
         return replace(c, max_rows=up(st["rows"], 16), max_tiles=min(up(st["tiles"], 16), n_tiles),
-                       max_chunks=-(-up(st["max_count"]) // c.chunk), span=roomy.span + 1,
+                       max_chunks=-(-up(st["max_count"]) // c.chunk), span=min(roomy.span + 1, most),
                        max_groups=up(st["groups"], 16), strip_max_rows=up(st["strip_rows"], 8),
                        strip_max_tiles=min(up(st["strip_tiles"], 8), n_tiles),
                        strip_max_chunks=-(-up(st["strip_max_count"]) // c.strip_chunk),
@@ -303,6 +335,7 @@ class Renderer:
         config = configs[0]
         for other in configs[1:]:
             config = _larger(config, other)
+        check_memory(config)
         self.config, self._planned = config, True
         return config
 
@@ -311,7 +344,8 @@ class Renderer:
         _, lo, hi = project_segments(parts, segment_ends(self.layout), camera, sharp.aa_px)
         ext = np.asarray(hi - lo)
         ext = ext[np.all(ext > 0, axis=1)]
-        return int(np.ceil(ext.max() / TILE)) + 1 if len(ext) else 2
+        grid = TileGrid(self.config.width, self.config.height)
+        return min(int(np.ceil(ext.max() / TILE)) + 1, max(grid.nx, grid.ny)) if len(ext) else 2
 
     def __call__(self, hair: HairParams, shading: ShadingParams, camera: Camera,
                  sharp: Sharpness | None = None, order: np.ndarray | None = None) -> Layers:
@@ -319,12 +353,14 @@ class Renderer:
         if not self._planned:
             self.config = self.plan(hair, shading, camera, sharp)
             self._planned = True
+            check_memory(self.config)
         if order is None:
             order = self.order(hair, camera)
         layers = self._render(self.layout, self.config, hair, shading, camera, sharp, order)
         dropped = overflow(layers.stats)
         if dropped and self.grow:
             self.config = _larger(self.config, self.plan(hair, shading, camera, sharp))
+            check_memory(self.config)
             layers = self._render(self.layout, self.config, hair, shading, camera, sharp, order)
             dropped = overflow(layers.stats)
         if dropped:
