@@ -365,7 +365,9 @@ def _finish(cv: _Canvas, rng, size: int, lines: bool, traits) -> tuple[np.ndarra
     hair = down((cv.owner == HAIR).astype(float)) > 0.5
     # Lines within a line's width of the hair: its silhouette and the edges of the locks drawn
     # over it (the face's outline where it cuts the fringe too); hatching, added next, is shading.
+    # A drawing without outlines (line width 0) has none: its few eye and brow strokes are not them.
     hair_lines = (down(cv.ink) > 0.5) & ndimage.binary_dilation(hair, iterations=int(np.ceil(cv.lw / 2)) + 1)
+    hair_lines &= cv.lw > 0
     if lines:
         _hatching(cv, rng)
         paper = rng.uniform(0.9, 1.0)

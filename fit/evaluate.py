@@ -35,7 +35,7 @@ DRAWING_SIZE = 512
 @dataclass(frozen=True)
 class EvalOptions:
     count: int = 12
-    seed: int = 3000  # first seed; the drawings are seed, seed + 1, ...
+    seed: int = 4000  # first seed; the drawings are seed, seed + 1, ... (docs/fitting.md: which are used)
     kind: str = "color"  # color or lines
     given: str = "truth"  # truth: the true hair mask and face box; auto: both found
     steps: int = 150

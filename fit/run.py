@@ -262,6 +262,9 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
     step = 0
     if ckpt is not None:
         cand = cands[0]
+        saved = ckpt.get("config")
+        if saved is not None and (saved["width"], saved["height"]) == target.work_size:
+            config = RenderConfig(**saved)  # the capacities the fit had grown to, not planned again
         cand.stage = AdamStage(cand.problem, config, cand.p0)
         cand.stage.p, cand.stage.state = _restore(ckpt, cand.stage.p, cand.stage.state)
         history, step = ckpt["history"], ckpt["step"]
@@ -295,16 +298,16 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
             if on_step is not None:
                 on_step(i + 1, history)
             if (i + 1) % 25 == 0:
-                _save_progress(out, cand, history, i + 1, fingerprint, phase)
+                _save_progress(out, cand, history, i + 1, fingerprint, phase, config)
     except KeyboardInterrupt:
         bar.close()
         if cand.stage is None:  # interrupted before its first step: its initial state
             cand.stage = AdamStage(cand.problem, config, cand.p0)
         _save_progress(out, cand, history if phase == "main" else [], len(history) if phase == "main" else 0,
-                       fingerprint, phase)
+                       fingerprint, phase, config)
         raise FitInterrupted(out) from None
     bar.close()
-    _save_progress(out, cand, history, options.steps, fingerprint, phase)
+    _save_progress(out, cand, history, options.steps, fingerprint, phase, config)
     clock.lap("adam")
 
     try:  # the checkpoint holds every step: --resume does only what follows
@@ -504,16 +507,17 @@ def _check_out(out: Path) -> None:
         raise DiffhairError(f"--out {out}: folder is not writable ({e.strerror or e})") from None
 
 
-def _save_progress(out: Path, cand: Candidate, history: list, step: int, fingerprint: dict, phase: str) -> None:
+def _save_progress(out: Path, cand: Candidate, history: list, step: int, fingerprint: dict, phase: str,
+                   config: RenderConfig) -> None:
     """The checkpoint, then the style it holds: wherever a checkpoint is, a style.json of at
     least that progress is beside it (both written atomically)."""
-    _save_checkpoint(out, cand, history, step, fingerprint, phase)
+    _save_checkpoint(out, cand, history, step, fingerprint, phase, config)
     hair, shading = cand.stage.hair()
     save_style(to_style(cand.style, cand.layout, hair, shading), out / "style.json")
 
 
 def _save_checkpoint(out: Path, cand: Candidate, history: list, step: int, fingerprint: dict,
-                     phase: str = "main") -> None:
+                     phase: str = "main", config: RenderConfig | None = None) -> None:
     import io
 
     p_leaves = jax.tree.leaves(cand.stage.p)
@@ -521,7 +525,9 @@ def _save_checkpoint(out: Path, cand: Candidate, history: list, step: int, finge
     arrays = {f"p{i}": np.asarray(x) for i, x in enumerate(p_leaves)}
     arrays |= {f"s{i}": np.asarray(x) for i, x in enumerate(s_leaves)}
     meta = {"fingerprint": fingerprint, "template": cand.name, "step": step, "history": history,
-            "phase": phase, "n_p": len(p_leaves), "n_s": len(s_leaves)}
+            "phase": phase, "n_p": len(p_leaves), "n_s": len(s_leaves),
+            # the renderer's capacities as they stood: a resumed fit runs the very same programs
+            "config": asdict(config) if config is not None else None}
     buf = io.BytesIO()
     np.savez(buf, meta=np.frombuffer(json.dumps(meta).encode(), np.uint8), **arrays)
     atomic_write_bytes(out / CHECKPOINT, buf.getvalue())
@@ -563,6 +569,12 @@ def _check_checkpoint_meta(meta, steps: int) -> None:
         raise TypeError("history entries are not objects of numbers")
     if not (0 < meta["n_p"] < 1000 and 0 < meta["n_s"] < 1000):
         raise ValueError(f"{meta['n_p']} parameter and {meta['n_s']} state arrays")
+    config = meta.get("config")
+    if config is not None:
+        fields = set(RenderConfig.__dataclass_fields__)
+        if not isinstance(config, dict) or set(config) != fields or not all(
+                type(v) is int and 0 < v <= 1 << 26 for v in config.values()):
+            raise ValueError("renderer capacities are not RenderConfig's positive integers")
 
 
 def _restore(ckpt: dict, p, state):

@@ -71,8 +71,9 @@ def test_fits_stopped_at_random_moments_resume_to_the_same_quality(tmp_path):
         assert proc.returncode == 0, err
         got = _report(out)
         assert got["steps"] == want["steps"] == 40, case
-        assert abs(got["hair_iou"] - want["hair_iou"]) < 0.01, (case, got["hair_iou"], want["hair_iou"])
-        assert abs(got["silhouette_chamfer_px"] - want["silhouette_chamfer_px"]) < 0.5, case
+        # Deterministic, so exactly (test_an_interrupted_and_resumed_fit_is_the_uninterrupted_one_bit_for_bit)
+        assert got["hair_iou"] == want["hair_iou"], (case, got["hair_iou"], want["hair_iou"])
+        assert got["silhouette_chamfer_px"] == want["silhouette_chamfer_px"], case
         resumed.append((case, meta["step"]))
     print(f"uninterrupted {took:.0f} s; resumed: {resumed}")
     assert len(resumed) >= 2, resumed  # the moments are drawn so that most stops land mid-fit
@@ -133,3 +134,28 @@ def test_atomic_writes_never_touch_the_umask_and_give_the_usual_mode(tmp_path, m
     atomic_write_bytes(path, b"data")
     assert path.read_bytes() == b"data"
     assert path.stat().st_mode & 0o777 == 0o666 & ~dio._UMASK
+
+
+@pytest.mark.slow
+def test_an_interrupted_and_resumed_fit_is_the_uninterrupted_one_bit_for_bit(tmp_path):
+    """The fit is deterministic, so resuming must not merely come close: the Adam state and the
+    history are restored (and the renderer's capacities as they stood, so nothing is planned or
+    compiled again), and the style written at the end is byte for byte the uninterrupted one's."""
+    from diffhair.fit import FitInterrupted, FitOptions, fit
+
+    options = FitOptions(head_box=(151, 145, 361, 355), template="bob", steps=12, size=64)
+    fit(DRAWING, tmp_path / "whole", options, progress=False, log=lambda *_: None)
+
+    def stop_at_7(step, history):
+        if step == 7:
+            raise KeyboardInterrupt
+
+    with pytest.raises(FitInterrupted):
+        fit(DRAWING, tmp_path / "cut", options, progress=False, log=lambda *_: None, on_step=stop_at_7)
+    with np.load(tmp_path / "cut" / "checkpoint.npz", allow_pickle=False) as z:
+        meta = json.loads(bytes(z["meta"]).decode())
+    assert meta["step"] == 7 and meta["config"]["width"] == 64
+    fit(DRAWING, tmp_path / "cut", options, resume=True, progress=False, log=lambda *_: None)
+    assert (tmp_path / "cut" / "style.json").read_bytes() == (tmp_path / "whole" / "style.json").read_bytes()
+    whole, cut = _report(tmp_path / "whole"), _report(tmp_path / "cut")
+    assert cut["loss_history"] == whole["loss_history"] and cut["hair_iou"] == whole["hair_iou"]
