@@ -85,6 +85,9 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--hair-mask", metavar="MASK.png",
                    help="your own hair mask (8-bit grey, the drawing's size, white = hair) instead of the "
                         "automatic one; the colours still come from the drawing")
+    f.add_argument("--head", choices=("face", "cranium"), default="face",
+                   help="face: the head sphere's outline is the face box (default); cranium: an anime skull "
+                        "sitting on the chin, sized by the hair round it and turned by the face's tilt")
     f.add_argument("--template", default="auto", help="initial template, or auto to try each (default)")
     f.add_argument("--init", metavar="STYLE.json", help="start from this style file instead of a template")
 
@@ -104,6 +107,8 @@ def _parser() -> argparse.ArgumentParser:
     ev.add_argument("--given", choices=("truth", "auto"), default="truth",
                     help="truth: each fit is given the true hair mask and face box (the fitting alone, default); "
                          "auto: both found in the drawing (the whole product)")
+    ev.add_argument("--head", choices=("face", "cranium"), default="face", help="the fits' head (see fit --head)")
+    ev.add_argument("--template", default="auto", help="every fit's initial template, or auto (default)")
     ev.add_argument("--steps", type=int, default=150, help="Adam steps a fit (default 150)")
     ev.add_argument("--size", type=int, default=256, help="working resolution (default 256)")
 
@@ -208,7 +213,7 @@ def _fit(args, drawing=None, head_box=None) -> int:
     options = FitOptions(mode=getattr(args, "mode", "color"), head_box=head_box,
                          template=getattr(args, "template", "auto"), init=init, steps=args.steps, size=args.size,
                          seed=args.seed, hair_mask=getattr(args, "hair_mask", None),
-                         hair_layers=tuple(getattr(args, "hair_layer", None) or ()))
+                         hair_layers=tuple(getattr(args, "hair_layer", None) or ()), head=getattr(args, "head", "face"))
     try:
         fit(drawing, args.out, options, resume=args.resume)
     except FitInterrupted as e:
@@ -252,7 +257,7 @@ def _eval(args) -> int:
     from .fit.evaluate import EvalOptions, run_eval
 
     run_eval(EvalOptions(count=args.generated, seed=args.seed, kind=args.mode, given=args.given, steps=args.steps,
-                         size=args.size), Path(args.out))
+                         size=args.size, head=args.head, template=args.template), Path(args.out))
     return 0
 
 

@@ -22,7 +22,10 @@ import numpy as np
 
 from diffhair.errors import DiffhairError
 
+from diffhair.templates import TEMPLATES
+
 from .drawings import generate, save
+from .head import HEADS
 from .metrics import chamfer, iou, silhouette_chamfer
 from .run import FitOptions, fit
 from .source import save_mask
@@ -40,6 +43,8 @@ class EvalOptions:
     given: str = "truth"  # truth: the true hair mask and face box; auto: both found
     steps: int = 150
     size: int = 256  # the fits' working resolution
+    head: str = "face"  # fit --head
+    template: str = "auto"  # fit --template
 
     def check(self) -> None:
         if not 1 <= self.count <= 10_000:
@@ -50,6 +55,10 @@ class EvalOptions:
             raise DiffhairError(f"--mode {self.kind}: expected color or lines")
         if self.given not in GIVEN:
             raise DiffhairError(f"--given {self.given}: expected one of {', '.join(GIVEN)}")
+        if self.head not in HEADS:
+            raise DiffhairError(f"--head {self.head}: expected one of {', '.join(HEADS)}")
+        if self.template != "auto" and self.template not in TEMPLATES:
+            raise DiffhairError(f"--template {self.template}: expected auto or one of {', '.join(TEMPLATES)}")
 
 
 def evaluate_one(seed: int, out: Path, options: EvalOptions) -> dict:
@@ -62,7 +71,8 @@ def evaluate_one(seed: int, out: Path, options: EvalOptions) -> dict:
         mask = out / "true_hair.png"
         save_mask(mask, d.hair, d.hair.shape[::-1])
     fit_options = FitOptions(mode=options.kind, head_box=d.face_box if options.given == "truth" else None,
-                             hair_mask=str(mask) if mask else None, steps=options.steps, size=options.size)
+                             hair_mask=str(mask) if mask else None, steps=options.steps, size=options.size,
+                             head=options.head, template=options.template)
     row = {"seed": seed, "kind": options.kind, "given": options.given, "traits": d.traits}
     t = time.perf_counter()
     try:
@@ -105,7 +115,7 @@ def summarise(rows: list[dict]) -> dict:
 def table(rows: list[dict], summary: dict, options: EvalOptions) -> str:
     """The per-drawing table (worst first) and the summary, as Markdown."""
     lines = [f"# diffhair eval: {options.count} generated {options.kind} drawings from seed {options.seed}, "
-             f"given {options.given}, {options.steps} steps at {options.size} px", "",
+             f"given {options.given}, head {options.head}, {options.steps} steps at {options.size} px", "",
              "| seed | hair IoU | silhouette chamfer px | outline chamfer px | s | template | style | hair | status |",
              "|---|---|---|---|---|---|---|---|---|"]
     for r in sorted(rows, key=lambda r: r["hair_iou"]):

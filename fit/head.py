@@ -12,6 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 
+#: How a fit places the head sphere: ``face``, its image is the face box (upright); ``cranium``,
+#: the anime skull fitted here, turned by the face's tilt.
+HEADS = ("face", "cranium")
 #: The cranium disc's radius, in face widths: searched between these (a round-headed chibi to a
 #: tall anime skull); the smallest where the hair says nothing.
 RADIUS_RANGE = (0.5, 0.8)

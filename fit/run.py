@@ -76,6 +76,7 @@ class FitOptions:
     weights: dict = field(default_factory=dict)  # overrides of optimise.WEIGHTS
     hair_mask: str | None = None  # a user's hair mask (PNG, white = hair) instead of the segmentation's
     hair_layers: tuple[str, ...] = ()  # names of the hair layers of a PSD/ORA drawing (default: by name)
+    head: str = "face"  # face: the head sphere fills the face box; cranium: fit/head.py's skull and tilt
 
     def fingerprint(self, drawing: bytes) -> dict:
         d = {k: v for k, v in asdict(self).items() if k != "init"}
@@ -235,7 +236,7 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
             f"outputs, at {src.rgb.shape[1]}x{src.rgb.shape[0]}")
     log(describe(src))
     target = prepare_target(src.rgb, options.mode, src.head_box, options.size, name=str(drawing), hair=src.hair,
-                            lines=src.lines, tilt_deg=src.tilt_deg)
+                            lines=src.lines, tilt_deg=src.tilt_deg, head=options.head)
     _check_out(out)  # only once the options and the drawing (its box, its hair) are known to be good
     clock = _Clock(t_start)
     clock.lap("prepare")

@@ -26,7 +26,7 @@ from skimage import color, filters, morphology, transform
 from diffhair.camera import default_head_box
 from diffhair.errors import DiffhairError
 
-from .head import cranium_box
+from .head import HEADS, cranium_box
 
 #: Largest drawing side accepted (SPEC 6); larger drawings are refused, not silently shrunk.
 MAX_SIDE = 8192
@@ -371,7 +371,7 @@ def pyramid(mask: np.ndarray, levels: int = LEVELS) -> list[np.ndarray]:
 
 def prepare_target(rgb: np.ndarray, mode: str = "color", head_box=None, size: int = 256,
                    name: str = "drawing", hair: np.ndarray | None = None, lines: np.ndarray | None = None,
-                   tilt_deg: float = 0.0) -> Target:
+                   tilt_deg: float = 0.0, head: str = "face") -> Target:
     """Classify the drawing and build the working-size maps:
 
     ``hair`` (L, h, w) pyramid of the hair mask; ``highlight`` (L, h, w) likewise; ``lines`` line
@@ -385,6 +385,8 @@ def prepare_target(rgb: np.ndarray, mode: str = "color", head_box=None, size: in
     """
     if mode not in ("color", "lines"):
         raise DiffhairError(f"--mode {mode}: expected color or lines")
+    if head not in HEADS:
+        raise DiffhairError(f"--head {head}: expected one of {', '.join(HEADS)}")
     h, w = rgb.shape[:2]
     box = tuple(float(v) for v in (head_box if head_box is not None else default_head_box(w, h)))
     x0, y0, x1, y1 = box
@@ -424,5 +426,8 @@ def prepare_target(rgb: np.ndarray, mode: str = "color", head_box=None, size: in
     maps = {k: np.asarray(v, np.float32) for k, v in maps.items()}
     palette.pop("flat", None)
     palette.pop("skin_lit", None)
-    return Target(mode, rgb, labels, lines, box, cranium_box(box, hair, tilt_deg), float(tilt_deg), palette, (ww, wh),
-                  maps)
+    if head == "cranium":  # the anime skull on the chin, turned by the face's tilt (fit/head.py)
+        sphere, tilt = cranium_box(box, hair, tilt_deg), float(tilt_deg)
+    else:  # the head sphere's image is the face box itself, upright
+        sphere, tilt = box, 0.0
+    return Target(mode, rgb, labels, lines, box, sphere, tilt, palette, (ww, wh), maps)

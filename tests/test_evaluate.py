@@ -39,7 +39,8 @@ def test_summary_table_and_sheet_put_the_worst_fit_first():
 @pytest.mark.slow
 def test_eval_cli_fits_generated_drawings_and_scores_them_against_their_truth(tmp_path, capsys):
     out = tmp_path / "ev"
-    assert main(["eval", "--generated", "1", "--seed", "5", "--out", str(out), "--steps", "4", "--size", "64"]) == 0
+    assert main(["eval", "--generated", "1", "--seed", "5", "--out", str(out), "--steps", "4", "--size", "64",
+                 "--template", "bob", "--head", "cranium"]) == 0
     assert "hair IoU mean" in capsys.readouterr().out
     report = json.loads((out / "summary.json").read_text())
     (row,) = report["drawings"]
@@ -52,14 +53,20 @@ def test_eval_cli_fits_generated_drawings_and_scores_them_against_their_truth(tm
     with Image.open(out / "color-5" / "fit" / "hair.png") as im:
         rendered = np.asarray(im)[..., 3] > 127
     assert row["hair_iou"] == pytest.approx(iou(rendered, truth.hair), abs=0.01)
-    assert 0.3 < row["hair_iou"] < 1.0
+    assert 0.3 < row["hair_iou"] < 1.0 and row["template"] == "bob"
+    # The fit stood on the cranium: a disc on the chin, larger than the face box it was given.
+    fit_report = json.loads((out / "color-5" / "fit" / "report.json").read_text())
+    face, skull = fit_report["head_box"], fit_report["cranium_box"]
+    assert np.allclose(face, truth.face_box, atol=0.01) and abs(skull[3] - face[3]) < 0.2
+    assert skull[2] - skull[0] > 1.1 * (face[2] - face[0])
     assert (out / "summary.md").read_text().count("| 5 |") == 1
     with Image.open(out / "sheet.png") as im:
         assert im.size == (3 * 192, 192)
 
 
 def test_eval_refuses_bad_counts_and_seeds(capsys, tmp_path):
-    for argv, needle in ((["--generated", "0"], "--generated 0"), (["--generated", "2", "--seed", "-3"], "--seed -3")):
+    for argv, needle in ((["--generated", "0"], "--generated 0"), (["--generated", "2", "--seed", "-3"], "--seed -3"),
+                         (["--generated", "1", "--template", "afro"], "--template afro")):
         assert main(["eval", *argv, "--out", str(tmp_path / "x")]) == 2
         err = capsys.readouterr().err.strip()
         assert err.count("\n") == 0 and err.startswith("diffhair: error:") and needle in err, err
