@@ -363,22 +363,33 @@ def _trials(cands: list[Candidate], target: Target, options: FitOptions, config:
 
 
 def _step(c: Candidate, sched, history: list, config: RenderConfig, log=print) -> RenderConfig:
-    loss, terms, stats = c.stage.step(sched, c.order())
-    if overflow(stats):
-        hair, _ = c.stage.hair()
-        # The shape grew past the planned capacities: plan again (one recompile), never drop.
-        w, h = config.width, config.height
-        r = Renderer(c.layout, w, h, config=config)
-        _, shading = c.stage.hair()
-        bigger = _bucketed(_larger(config, r.plan(hair, shading, c.camera, Sharpness.of(sched.sharpness),
-                                                  headroom=1.6)), r.grid_tiles(), r.grid_tiles())
-        c.stage.retarget(bigger)
-        config = bigger
-        log(f"{c.name}: the hair outgrew the renderer's capacities at step {len(history)} "
-            f"({', '.join(f'{k} {int(stats[k])}' for k in ('dropped_splats', 'clipped_splats', 'dropped_strip_segments', 'dropped_groups') if int(stats[k]))}); "
-            "planned larger ones (one recompile)")
-    history.append({"total": loss, **terms, "level": sched.level})
+    # A stop before the step's entry is in the history undoes the step, so a checkpoint's
+    # parameters always match its history (a resumed fit is then the uninterrupted one, bit for
+    # bit); the arrays are immutable, so keeping the old ones costs nothing.
+    before, n = (c.stage.p, c.stage.state, c.stage.positions), len(history)
+    try:
+        loss, terms, stats = c.stage.step(sched, c.order())
+        if overflow(stats):
+            config = _grow(c, sched, config, stats, len(history), log)
+        history.append({"total": loss, **terms, "level": sched.level})
+    except KeyboardInterrupt:
+        if len(history) == n:
+            c.stage.p, c.stage.state, c.stage.positions = before
+        raise
     return config
+
+
+def _grow(c: Candidate, sched, config: RenderConfig, stats, step: int, log) -> RenderConfig:
+    """The shape grew past the planned capacities: plan again (one recompile), never drop."""
+    hair, shading = c.stage.hair()
+    r = Renderer(c.layout, config.width, config.height, config=config)
+    bigger = _bucketed(_larger(config, r.plan(hair, shading, c.camera, Sharpness.of(sched.sharpness), headroom=1.6)),
+                       r.grid_tiles(), r.grid_tiles())
+    c.stage.retarget(bigger)
+    log(f"{c.name}: the hair outgrew the renderer's capacities at step {step} "
+        f"({', '.join(f'{k} {int(stats[k])}' for k in ('dropped_splats', 'clipped_splats', 'dropped_strip_segments', 'dropped_groups') if int(stats[k]))}); "
+        "planned larger ones (one recompile)")
+    return bigger
 
 
 def _search_shading(c: Candidate, config: RenderConfig) -> None:
