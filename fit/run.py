@@ -238,6 +238,9 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
     target = prepare_target(src.rgb, options.mode, src.head_box, options.size, name=str(drawing), hair=src.hair,
                             lines=src.lines, tilt_deg=src.tilt_deg, head=options.head)
     _check_out(out)  # only once the options and the drawing (its box, its hair) are known to be good
+    if options.head == "cranium":
+        box = ",".join(f"{v / src.scale:.0f}" for v in target.cranium_box)
+        log(f"head: the cranium at {box} on the face's chin, tilted {target.tilt_deg:+.0f} deg")
     clock = _Clock(t_start)
     clock.lap("prepare")
     fingerprint = options.fingerprint(drawing.read_bytes())

@@ -102,8 +102,6 @@ def open_source(drawing: str | Path, mode: str = "color", head_box=None, hair_ma
         box, box_source = tuple(float(v) * scale for v in head_box), "given"
         if face is not None and box_iou(face.box, box) < 0.3:  # its eyes are another face's
             tilt = 0.0
-        elif abs(tilt) >= 1.0:
-            log(f"face tilted {tilt:+.0f} deg (its eyes)")
     else:
         if face is not None:
             box, box_source = face.box, "found"
