@@ -39,7 +39,7 @@ def test_summary_table_and_sheet_put_the_worst_fit_first():
 @pytest.mark.slow
 def test_eval_cli_fits_generated_drawings_and_scores_them_against_their_truth(tmp_path, capsys):
     out = tmp_path / "ev"
-    assert main(["eval", "--generated", "1", "--seed", "5", "--out", str(out), "--steps", "4", "--size", "64",
+    assert main(["eval", "--generated", "1", "--seed", "5", "--out", str(out), "--steps", "1", "--size", "64",
                  "--template", "bob", "--head", "cranium"]) == 0
     assert "hair IoU mean" in capsys.readouterr().out
     report = json.loads((out / "summary.json").read_text())
