@@ -40,7 +40,7 @@ from . import losses, report, trim
 from .metrics import score
 from .optimise import TERMS, WEIGHTS, AdamStage, Problem, refine_shading, schedule, search_shading
 from .params import FitParams
-from .source import Source, describe, open_source
+from .source import Source, describe, face_tilt, open_source
 from .target import ANALYSIS_SIDE, Target, prepare_target
 
 CHECKPOINT = "checkpoint.npz"
@@ -236,7 +236,8 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
             f"outputs, at {src.rgb.shape[1]}x{src.rgb.shape[0]}")
     log(describe(src))
     target = prepare_target(src.rgb, options.mode, src.head_box, options.size, name=str(drawing), hair=src.hair,
-                            lines=src.lines, tilt_deg=src.tilt_deg, head=options.head)
+                            lines=src.lines, head=options.head,
+                            tilt_deg=face_tilt(src, options.mode) if options.head == "cranium" else 0.0)
     _check_out(out)  # only once the options and the drawing (its box, its hair) are known to be good
     if options.head == "cranium":
         box = ",".join(f"{v / src.scale:.0f}" for v in target.cranium_box)

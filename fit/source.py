@@ -36,7 +36,7 @@ class Source:
     full_size: tuple[int, int]  # the drawing's (w, h)
     head_box: tuple[float, float, float, float]  # pixels of ``rgb``
     box_source: str  # given, found or default
-    tilt_deg: float  # the face's tilt in the image, clockwise (its eyes'), 0 where none was found
+    tilt_deg: float  # the found face's tilt in the image, clockwise (its eyes'); 0 for a given box (face_tilt)
     hair: np.ndarray  # (h, w) bool
     hair_source: str  # segmentation, mask FILE or layers NAMES
     confidence: float  # share of the hair boundary on a strong edge of the drawing
@@ -96,14 +96,13 @@ def open_source(drawing: str | Path, mode: str = "color", head_box=None, hair_ma
         rgb = load_drawing(drawing, max_side)
     h, w = rgb.shape[:2]
     scale = w / full[0]
-    face = find_face(rgb, mode)
-    tilt = face.tilt_deg if face is not None else 0.0
+    tilt = 0.0
     if head_box is not None:
         box, box_source = tuple(float(v) * scale for v in head_box), "given"
-        if face is not None and box_iou(face.box, box) < 0.3:  # its eyes are another face's
-            tilt = 0.0
     else:
+        face = find_face(rgb, mode)
         if face is not None:
+            tilt = face.tilt_deg
             box, box_source = face.box, "found"
             log(f"face found at {_box_text(box, 1 / scale)} (tilted {face.tilt_deg:+.0f} deg); "
                 f"--head-box X0,Y0,X1,Y1 sets it")
@@ -120,6 +119,16 @@ def open_source(drawing: str | Path, mode: str = "color", head_box=None, hair_ma
     else:
         hair, hair_source = segment(rgb, box, mode).hair, "segmentation"
     return Source(rgb, full, box, box_source, tilt, hair, hair_source, boundary_confidence(hair, rgb), lines)
+
+
+def face_tilt(src: Source, mode: str) -> float:
+    """The tilt of the face in ``src``'s box (its eyes', clockwise degrees), 0 where its eyes are
+    not found there: a found face's is known already, a given box's is looked for here, only
+    when a fit needs it (the cranium)."""
+    if src.box_source != "given":
+        return src.tilt_deg
+    face = find_face(src.rgb, mode)
+    return face.tilt_deg if face is not None and box_iou(face.box, src.head_box) >= 0.3 else 0.0
 
 
 def describe(src: Source) -> str:
