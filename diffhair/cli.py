@@ -147,19 +147,6 @@ def _fit_arguments(p: argparse.ArgumentParser, out_default: str | None = None) -
     p.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.npz")
 
 
-def _use_compile_cache() -> None:
-    """Keep compiled XLA programs between runs (DIFFHAIR_CACHE=off disables)."""
-    import os
-
-    where = os.environ.get("DIFFHAIR_CACHE", str(Path.home() / ".cache" / "diffhair" / "xla"))
-    if where.lower() in ("", "0", "off", "none"):
-        return
-    import jax
-
-    jax.config.update("jax_compilation_cache_dir", where)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
-
-
 def main(argv: list[str] | None = None) -> int:
     from .stop import stop_on_signals
 
@@ -171,8 +158,12 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(args) -> int:
     try:
-        if args.command in ("fit", "demo", "eval", "render", "animate", "view"):
-            _use_compile_cache()
+        if args.command in ("fit", "demo", "eval", "render", "animate", "view", "bench"):
+            from .runtime import keep_freed_memory, use_compile_cache
+
+            keep_freed_memory()
+            if args.command != "bench":  # the bench measures compiles
+                use_compile_cache()
         return {"templates": _templates, "render": _render, "bench": _bench, "fit": _fit, "demo": _demo,
                 "animate": _animate, "view": _view, "export": _export, "segment": _segment,
                 "eval": _eval}[args.command](args)

@@ -20,6 +20,9 @@ import jax  # noqa: E402
 import pytest  # noqa: E402
 
 from diffhair import build, template  # noqa: E402
+from diffhair.runtime import keep_freed_memory  # noqa: E402
+
+keep_freed_memory()  # as the command line does: the session's fits and renders run as users' do
 
 jax.config.update("jax_compilation_cache_dir", os.environ["DIFFHAIR_CACHE"])
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)

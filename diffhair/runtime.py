@@ -1,0 +1,46 @@
+"""Process settings under which JAX on the CPU runs well; the command line applies them, a
+program using diffhair as a library may call them itself.
+
+* :func:`use_compile_cache`: keep compiled XLA programs on disk between runs.
+* :func:`keep_freed_memory`: XLA's CPU runtime allocates its temporary buffers afresh on every
+  call of a compiled function. glibc serves the large ones (a renderer's tile rows are several
+  MB each) with fresh ``mmap`` pages and gives them back on free, so every call pays the kernel
+  for page faults on memory it had a moment ago. Asking glibc to serve them from its heap and
+  keep freed memory cuts the gradient of the bench workload by about a quarter
+  (docs/performance.md); the peak memory is unchanged, only kept until exit.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import os
+from pathlib import Path
+
+# glibc's mallopt parameters (malloc.h).
+_M_TRIM_THRESHOLD, _M_TOP_PAD, _M_MMAP_THRESHOLD = -1, -2, -3
+
+
+def keep_freed_memory() -> bool:
+    """Serve large allocations from the heap and keep what is freed (glibc only; elsewhere, or
+    with DIFFHAIR_MALLOC=system, nothing changes). Returns whether the settings took."""
+    if os.environ.get("DIFFHAIR_MALLOC", "").lower() == "system":
+        return False
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):  # not glibc (macOS, musl without mallopt)
+        return False
+    return all(mallopt(param, value) == 1 for param, value in
+               ((_M_MMAP_THRESHOLD, 1 << 30), (_M_TRIM_THRESHOLD, 2**31 - 1), (_M_TOP_PAD, 64 << 20)))
+
+
+def use_compile_cache() -> None:
+    """Keep compiled XLA programs between runs (DIFFHAIR_CACHE=off disables)."""
+    where = os.environ.get("DIFFHAIR_CACHE", str(Path.home() / ".cache" / "diffhair" / "xla"))
+    if where.lower() in ("", "0", "off", "none"):
+        return
+    import jax
+
+    jax.config.update("jax_compilation_cache_dir", where)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
