@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -148,12 +149,20 @@ def _fit_arguments(p: argparse.ArgumentParser, out_default: str | None = None) -
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The command line; ``argv`` None: this process's own (then a stopped run exits at once)."""
     from .stop import stop_on_signals
 
     args = _parser().parse_args(argv)
     # SIGTERM stops like Ctrl-C, so a fit can write its checkpoint.
-    with stop_on_signals():
-        return _run(args)
+    with stop_on_signals(final=argv is None):
+        code = _run(args)
+    if code == 130 and argv is None:
+        # A stop may abandon an XLA compile on JAX's threads; the interpreter's teardown under
+        # them crashed (exit 139). Everything is written by now: leave without the teardown.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(130)
+    return code
 
 
 def _run(args) -> int:

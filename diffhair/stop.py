@@ -4,6 +4,11 @@ The handler raises KeyboardInterrupt wherever Python is, so a long compile or a 
 at once. Where Python swallows it (raised inside a garbage-collection callback or a finaliser, it
 is only reported as "Exception ignored"), the request stays set, the report is not printed, and
 long-running work (the fit's steps) raises it again at its next :func:`check`.
+
+Once a stop is under way, further signals are ignored: a second Ctrl-C must not break the
+checkpoint and style writes the first one asked for (nor escape as a bare KeyboardInterrupt).
+For the process's own command line (``final``), they stay ignored after the work stops, so a
+second SIGTERM while the process exits does not turn its exit code 130 into 143.
 """
 
 from __future__ import annotations
@@ -17,6 +22,8 @@ _requested = False
 
 def _handler(signum, frame):
     global _requested
+    if _requested:  # the stop asked for is under way
+        return
     _requested = True
     raise KeyboardInterrupt
 
@@ -28,8 +35,9 @@ def check() -> None:
 
 
 @contextmanager
-def stop_on_signals():
-    """SIGINT and SIGTERM stop the work inside (as KeyboardInterrupt); restored on the way out."""
+def stop_on_signals(final: bool = False):
+    """SIGINT and SIGTERM stop the work inside (as KeyboardInterrupt); restored on the way out,
+    or, with ``final`` and a stop asked for, ignored from then on (the process is exiting)."""
     global _requested
     _requested = False
     previous = {s: signal.signal(s, _handler) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -45,5 +53,5 @@ def stop_on_signals():
     finally:
         sys.unraisablehook = previous_hook
         for s, h in previous.items():
-            signal.signal(s, h)
+            signal.signal(s, signal.SIG_IGN if final and _requested else h)
         _requested = False

@@ -79,6 +79,25 @@ def test_fits_stopped_at_random_moments_resume_to_the_same_quality(tmp_path):
     assert len(resumed) >= 2, resumed  # the moments are drawn so that most stops land mid-fit
 
 
+@pytest.mark.slow
+def test_a_fit_stopped_while_it_compiles_exits_130_even_when_signalled_twice(tmp_path):
+    # With no compile cache the first seconds are XLA compiles: a stop there left compile work
+    # behind, and the interpreter's teardown crashed under it (exit 139, 1 of 8 tries of these
+    # moments before the fix); a second SIGTERM while the process winds down gave 143 or a bare
+    # KeyboardInterrupt.
+    env = {**os.environ, "DIFFHAIR_CACHE": "off"}
+    for k, moment in enumerate((6.5, 7.5, 8.0, 8.5, 9.5)):
+        proc = subprocess.Popen([sys.executable, "-m", "diffhair.cli", *FIT, "--out", str(tmp_path / str(k))],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        time.sleep(moment)
+        proc.send_signal(signal.SIGTERM)
+        time.sleep(0.2)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=300)
+        assert proc.returncode in (0, 130), (moment, proc.returncode, err[-300:])
+        assert "Traceback" not in err, (moment, err[-300:])
+
+
 def test_an_error_in_the_middle_of_writing_leaves_the_old_file(tmp_path, monkeypatch):
     target = tmp_path / "style.json"
     target.write_bytes(b"the previous version")

@@ -4,6 +4,7 @@ neither reported as a traceback nor lost: the next check raises it."""
 import gc
 import os
 import signal
+import threading
 
 import pytest
 
@@ -26,3 +27,37 @@ def test_a_stop_swallowed_in_a_gc_callback_is_raised_at_the_next_check(capsys):
             stop.check()
     stop.check()  # outside, nothing is pending
     assert signal.getsignal(signal.SIGTERM) is not stop._handler
+
+
+def test_a_second_signal_during_the_stop_changes_nothing():
+    with stop.stop_on_signals():
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGINT)
+            signal.pthread_kill(threading.main_thread().ident, 0)  # let the handler run
+        # The checkpoint and style writes happen here: a second Ctrl-C or SIGTERM must not
+        # break them, nor escape as a bare KeyboardInterrupt.
+        os.kill(os.getpid(), signal.SIGTERM)
+        os.kill(os.getpid(), signal.SIGINT)
+        with pytest.raises(KeyboardInterrupt):  # the stop is still asked for
+            stop.check()
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # a library's caller's again
+
+
+def test_the_command_line_ignores_signals_after_it_was_stopped():
+    previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        with stop.stop_on_signals(final=True):
+            with pytest.raises(KeyboardInterrupt):
+                os.kill(os.getpid(), signal.SIGTERM)
+                signal.pthread_kill(threading.main_thread().ident, 0)
+        # Exiting with 130 now: a second SIGTERM must not kill the process as 143.
+        assert signal.getsignal(signal.SIGTERM) is signal.SIG_IGN
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+        for s, h in previous.items():
+            signal.signal(s, h)
+        with stop.stop_on_signals(final=True):
+            pass  # not stopped: the handlers before it come back
+        assert signal.getsignal(signal.SIGINT) is previous[signal.SIGINT]
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
