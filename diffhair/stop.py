@@ -18,6 +18,7 @@ import sys
 from contextlib import contextmanager
 
 _requested = False
+_deferring = 0
 
 
 def _handler(signum, frame):
@@ -25,13 +26,26 @@ def _handler(signum, frame):
     if _requested:  # the stop asked for is under way
         return
     _requested = True
-    raise KeyboardInterrupt
+    if not _deferring:  # inside deferred(): noted, raised at the next check()
+        raise KeyboardInterrupt
 
 
 def check() -> None:
     """Raise KeyboardInterrupt if a stop was asked for and not yet raised where it counts."""
     if _requested:
         raise KeyboardInterrupt
+
+
+@contextmanager
+def deferred():
+    """Work that must finish once started (a fit's set of outputs): a stop asked for inside it
+    is kept for the next :func:`check` instead of raised."""
+    global _deferring
+    _deferring += 1
+    try:
+        yield
+    finally:
+        _deferring -= 1
 
 
 @contextmanager

@@ -1,5 +1,12 @@
 """A fit's outputs (SPEC 5): the style, the layers as PNGs, the comparison sheet, the loss plot
-and the JSON report; every file written atomically."""
+and the JSON report; every file written atomically.
+
+They are one set: ``report.json`` is written last, once the others are in place, and a stop
+asked for while they are written waits until it is (:func:`diffhair.stop.deferred`). A fit that
+writes its progress into a folder first removes an earlier fit's set, report first
+(:func:`clear_outputs`). So a folder with a ``report.json`` holds one fit's complete outputs, and
+one without it at most a checkpoint and the style it holds.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from diffhair import stop
 from diffhair.io import atomic_write_bytes, save_png
 from diffhair.style import Style, save_style
 
@@ -78,9 +86,27 @@ def loss_plot(history: dict, path: Path) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
+#: A finished fit's outputs beside ``style.json`` (and ``checkpoint.npz``), the report first.
+FINAL_OUTPUTS = ("report.json", "render.png", "hair.png", "outline.png", "highlight.png", "compare.png", "loss.png",
+                 "hair_mask.png")
+
+
+def clear_outputs(out: Path) -> None:
+    """Remove an earlier fit's set of outputs from ``out`` (the report first: what is left
+    without it is never taken for a finished fit)."""
+    for name in FINAL_OUTPUTS:
+        (out / name).unlink(missing_ok=True)
+
+
 def write_outputs(out: Path, target, style: Style, layers, rep: dict, drawing_size=None) -> None:
-    """Every output of a fit; ``hair_mask.png`` (what the fit took for hair) at ``drawing_size``,
-    the drawing's own, so that it can be corrected and handed back with --hair-mask."""
+    """Every output of a fit, the report last; ``hair_mask.png`` (what the fit took for hair) at
+    ``drawing_size``, the drawing's own, so that it can be corrected and handed back with
+    --hair-mask."""
+    with stop.deferred():
+        _write_outputs(out, target, style, layers, rep, drawing_size)
+
+
+def _write_outputs(out: Path, target, style: Style, layers, rep: dict, drawing_size) -> None:
     save_mask(out / "hair_mask.png", target.hair, drawing_size)
     comp = np.asarray(layers.composite)
     cov = np.asarray(layers.coverage)

@@ -216,6 +216,7 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
     ``log`` receives the few lines a fit prints."""
     options = options or FitOptions()
     t_start = time.perf_counter()
+    stop.check()  # a stop noted while an earlier fit of a batch wrote its outputs (report.py)
     out = Path(out)
     drawing = Path(drawing)
     if options.mode not in ("color", "lines"):
@@ -526,7 +527,8 @@ def _check_out(out: Path) -> None:
 def _save_progress(out: Path, cand: Candidate, history: list, step: int, fingerprint: dict, phase: str,
                    config: RenderConfig) -> None:
     """The checkpoint, then the style it holds: wherever a checkpoint is, a style.json of at
-    least that progress is beside it (both written atomically)."""
+    least that progress is beside it (both written atomically), and no earlier fit's outputs."""
+    report.clear_outputs(out)
     _save_checkpoint(out, cand, history, step, fingerprint, phase, config)
     hair, shading = cand.stage.hair()
     save_style(to_style(cand.style, cand.layout, hair, shading), out / "style.json")

@@ -61,3 +61,14 @@ def test_the_command_line_ignores_signals_after_it_was_stopped():
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
+
+
+def test_a_stop_inside_deferred_work_waits_for_the_next_check():
+    with stop.stop_on_signals():
+        with stop.deferred():
+            os.kill(os.getpid(), signal.SIGTERM)
+            signal.pthread_kill(threading.main_thread().ident, 0)  # the handler runs: no raise
+            done = True
+        assert done
+        with pytest.raises(KeyboardInterrupt):
+            stop.check()
