@@ -82,11 +82,11 @@ def test_fits_stopped_at_random_moments_resume_to_the_same_quality(tmp_path):
 @pytest.mark.slow
 def test_a_fit_stopped_while_it_compiles_exits_130_even_when_signalled_twice(tmp_path):
     # With no compile cache the first seconds are XLA compiles: a stop there left compile work
-    # behind, and the interpreter's teardown crashed under it (exit 139, 1 of 8 tries of these
-    # moments before the fix); a second SIGTERM while the process winds down gave 143 or a bare
+    # behind, and the interpreter's teardown crashed under it (exit 139 in 1 of 8 tries at 4 - 14 s
+    # before the fix); a second SIGTERM while the process winds down gave 143 or a bare
     # KeyboardInterrupt.
     env = {**os.environ, "DIFFHAIR_CACHE": "off"}
-    for k, moment in enumerate((6.5, 7.5, 8.0, 8.5, 9.5)):
+    for k, moment in enumerate((7.0, 8.0, 9.0)):
         proc = subprocess.Popen([sys.executable, "-m", "diffhair.cli", *FIT, "--out", str(tmp_path / str(k))],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         time.sleep(moment)

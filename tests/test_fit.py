@@ -363,26 +363,3 @@ def test_fits_stay_plausible_from_other_angles(fitted_examples, name):
         layers = Renderer(layout, 128, 128)(hair, shading, camera, Sharpness.hard())
         cov = np.asarray(layers.coverage)
         assert np.isfinite(np.asarray(layers.composite)).all() and (cov > 0.5).mean() > 0.05
-
-
-# ----------------------------------------------------------------------------- interruption
-
-
-@pytest.mark.slow
-def test_an_interrupted_fit_resumes_to_the_same_result(tmp_path):
-    file, box = EXAMPLES["bob"]
-    opts = FitOptions(head_box=box, template="bob", steps=30)
-    whole = fit(DRAWINGS / file, tmp_path / "whole", opts, progress=False)
-
-    def stop(step, history):
-        if step == 12:
-            raise KeyboardInterrupt
-
-    from diffhair.fit import FitInterrupted
-
-    with pytest.raises(FitInterrupted):
-        fit(DRAWINGS / file, tmp_path / "cut", opts, progress=False, on_step=stop)
-    assert (tmp_path / "cut" / "checkpoint.npz").exists() and (tmp_path / "cut" / "style.json").exists()
-    resumed = fit(DRAWINGS / file, tmp_path / "cut", opts, progress=False, resume=True)
-    assert resumed.report["steps"] == whole.report["steps"] == 30
-    assert abs(resumed.report["hair_iou"] - whole.report["hair_iou"]) < 0.01
