@@ -86,7 +86,28 @@ class FitOptions:
         d["hair_layers"] = list(self.hair_layers)
         if self.hair_mask:  # the mask's pixels, not its name
             d["hair_mask"] = hashlib.sha256(Path(self.hair_mask).read_bytes()).hexdigest()
+        d["code"] = code_version()
         return d
+
+
+@functools.cache
+def code_version() -> str:
+    """diffhair's version and a hash of the source it runs (the package and its fit): a
+    checkpoint resumes only under the code that wrote it, as the resumed fit must be the
+    uninterrupted one bit for bit."""
+    import diffhair
+
+    return f"{diffhair.__version__}+{source_hash(Path(diffhair.__file__).parent, Path(__file__).parent)}"
+
+
+def source_hash(*folders: Path) -> str:
+    """A short hash of the Python and GLSL files under ``folders`` (names and contents)."""
+    h = hashlib.sha256()
+    for folder in folders:
+        for path in sorted(folder.rglob("*")):
+            if path.suffix in (".py", ".glsl", ".vert", ".frag") and path.is_file():
+                h.update(path.relative_to(folder).as_posix().encode() + b"\0" + path.read_bytes())
+    return h.hexdigest()[:12]
 
 
 @dataclass
@@ -564,6 +585,10 @@ def _load_checkpoint(path: Path, fingerprint: dict, steps: int) -> dict | None:
             meta["s"] = [z[f"s{i}"] for i in range(meta["n_s"])]
     except (OSError, ValueError, KeyError, TypeError, UnicodeDecodeError, zipfile.BadZipFile, EOFError) as e:
         raise DiffhairError(f"--resume: {path} is not a diffhair checkpoint ({e})") from None
+    if meta["fingerprint"].get("code") != fingerprint["code"]:
+        raise DiffhairError(f"--resume: {path} was written by another version of diffhair "
+                            f"({meta['fingerprint'].get('code') or 'an older one'}, this is {fingerprint['code']}); "
+                            f"fit again without --resume")
     if meta["fingerprint"] != fingerprint:
         diff = sorted(k for k in fingerprint if meta["fingerprint"].get(k) != fingerprint[k])
         raise DiffhairError(f"--resume: {path} belongs to another fit (differs in {', '.join(diff)})")

@@ -332,6 +332,46 @@ def test_a_damaged_checkpoint_is_one_line_on_resume(tmp_path, capsys, damage):
     _one_line_exit_2(code, capsys.readouterr().err.strip().splitlines(), "is not a diffhair checkpoint")
 
 
+@pytest.mark.parametrize("code", [None, "0.1.0+000000000000"])
+def test_a_checkpoint_of_other_code_is_refused_on_resume(tmp_path, capsys, code):
+    """A resumed fit is the uninterrupted one bit for bit only under the code that wrote the
+    checkpoint: one from another version (or from before versions were recorded) is refused."""
+    from diffhair.fit.run import CHECKPOINT, FitOptions
+
+    out = tmp_path / "o"
+    out.mkdir()
+    fingerprint = FitOptions(head_box=BOB_BOX).fingerprint((DRAWINGS / "bob.png").read_bytes())
+    if code is None:
+        del fingerprint["code"]
+    else:
+        fingerprint["code"] = code
+    meta = {"fingerprint": fingerprint, "template": "bob", "step": 2, "history": [{"total": 1.0}, {"total": 0.9}],
+            "phase": "main", "n_p": 1, "n_s": 1}
+    buf = io.BytesIO()
+    np.savez(buf, meta=np.frombuffer(json.dumps(meta).encode(), np.uint8), p0=np.zeros(3), s0=np.zeros(3))
+    (out / CHECKPOINT).write_bytes(buf.getvalue())
+    code = main(["fit", str(DRAWINGS / "bob.png"), "--out", str(out), "--head-box", ",".join(map(str, BOB_BOX)),
+                 "--resume"])
+    _one_line_exit_2(code, capsys.readouterr().err.strip().splitlines(), "another version of diffhair")
+
+
+def test_the_code_version_follows_the_source(tmp_path):
+    import diffhair
+    from diffhair.fit.run import code_version, source_hash
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    for folder in (a, b):
+        (folder / "gl").mkdir(parents=True)
+        (folder / "x.py").write_text("x = 1\n")
+        (folder / "gl" / "y.frag").write_text("void main() {}\n")
+        (folder / "notes.txt").write_text(str(folder))  # not source: not hashed
+    assert source_hash(a) == source_hash(b)
+    (b / "gl" / "y.frag").write_text("void main() { }\n")
+    assert source_hash(a) != source_hash(b)
+    version, digest = code_version().split("+")
+    assert version == diffhair.__version__ and len(digest) == 12
+
+
 def test_unwritable_output_folders(tmp_path):
     style = tmp_path / "s.json"
     save_style(template("bob"), style)
