@@ -26,7 +26,10 @@ def test_export_and_render_every_template(tmp_path, name):
     assert main(["render", str(style), "--out", str(out), "--size", "96,80", "--backend", "jax"]) == 0
     img = np.asarray(Image.open(out))
     assert img.shape == (80, 96, 4)
-    assert (img[..., 3] > 128).mean() > 0.1  # hair and head are there
+    assert (img[..., 3] > 128).mean() > 0.15  # hair and head (the head alone covers 0.106; bob 0.19)
+    hair = tmp_path / "h.png"
+    assert main(["render", str(style), "--out", str(hair), "--size", "96,80", "--backend", "jax", "--layer", "hair"]) == 0
+    assert (np.asarray(Image.open(hair))[..., 3] > 128).mean() > 0.05  # the hair alone (spiky 0.094)
 
 
 def test_render_layers_and_head_box(tmp_path):
@@ -40,6 +43,14 @@ def test_render_layers_and_head_box(tmp_path):
         assert img.shape == shape and img.dtype == np.uint8
     ink = np.asarray(Image.open(tmp_path / "outline.png"))
     assert ink.max() == 255 and (ink > 128).mean() < 0.3
+    # The head box places the head: moved by 12 pixels, the hair moves with it.
+    centres = []
+    for box in ("14,18,46,50", "26,18,58,50"):
+        out = tmp_path / f"hair-{box}.png"
+        assert main(["render", str(style), "--out", str(out), "--size", "80", "--layer", "hair", "--head-box", box]) == 0
+        ys, xs = np.nonzero(np.asarray(Image.open(out))[..., 3] > 128)
+        centres.append((xs.mean(), ys.mean()))
+    assert abs(centres[1][0] - centres[0][0] - 12.0) < 1.5 and abs(centres[1][1] - centres[0][1]) < 1.0, centres
 
 
 def _run(*args):
