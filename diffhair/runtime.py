@@ -6,8 +6,8 @@ program using diffhair as a library may call them itself.
   call of a compiled function. glibc serves the large ones (a renderer's tile rows are several
   MB each) with fresh ``mmap`` pages and gives them back on free, so every call pays the kernel
   for page faults on memory it had a moment ago. Asking glibc to serve them from its heap and
-  keep freed memory cuts the gradient of the bench workload by about a quarter
-  (docs/performance.md); the peak memory is unchanged, only kept until exit.
+  keep freed memory cuts the gradient of the bench workload by a fifth to a third
+  (docs/performance.md), for a few percent more peak memory (kept, not given back).
 """
 
 from __future__ import annotations
