@@ -124,6 +124,13 @@ def schedule(step: int, total: int, levels: int = 3) -> Schedule:
     return Schedule(level, sharp, 0.1 + 0.9 * 0.5 * (1.0 + math.cos(math.pi * min(f, 1.0))))
 
 
+def extended(step: int, planned: int) -> Schedule:
+    """The schedule of a fit started for ``planned`` steps and continued past them (``--resume``
+    with more ``--steps``): the extra steps run at the final settings, so the first ``planned``
+    steps are the fit's own whatever it is extended to."""
+    return schedule(min(step, planned), planned)
+
+
 class AdamStage:
     """Runs Adam steps of one problem; the state is plain arrays (for checkpoints)."""
 

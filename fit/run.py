@@ -38,7 +38,7 @@ from diffhair.templates import TEMPLATES, template
 
 from . import losses, report, trim
 from .metrics import score
-from .optimise import TERMS, WEIGHTS, AdamStage, Problem, refine_shading, schedule, search_shading
+from .optimise import TERMS, WEIGHTS, AdamStage, Problem, extended, refine_shading, schedule, search_shading
 from .params import FitParams
 from .source import Source, describe, face_tilt, open_source
 from .target import ANALYSIS_SIDE, Target, prepare_target
@@ -79,7 +79,9 @@ class FitOptions:
     head: str = "face"  # face: the head sphere fills the face box; cranium: fit/head.py's skull and tilt
 
     def fingerprint(self, drawing: bytes) -> dict:
-        d = {k: v for k, v in asdict(self).items() if k != "init"}
+        # Not ``steps``: a fit resumes with more steps than it was started with (fit/run.py's
+        # ``planned``), so the checkpoint records its own.
+        d = {k: v for k, v in asdict(self).items() if k not in ("init", "steps")}
         d["init"] = hashlib.sha256(json.dumps(style_to_dict(self.init)).encode()).hexdigest() if self.init else None
         d["drawing"] = hashlib.sha256(drawing).hexdigest()
         d["head_box"] = list(self.head_box) if self.head_box else None
@@ -272,6 +274,9 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
     if ckpt is not None and ckpt.get("phase", "main") == "trials":
         log("resuming: the interrupted fit had not started its main stage; starting again")
         ckpt = None
+    # The annealing schedule follows the steps the fit was started with (``planned``); a fit
+    # resumed with more runs the extra steps at the schedule's final settings (extended()).
+    planned = ckpt["planned"] if ckpt is not None else options.steps
     if options.init is not None:
         names = [("init", options.init)]
     elif ckpt is not None:
@@ -295,7 +300,8 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
         cand.stage = AdamStage(cand.problem, config, cand.p0)
         cand.stage.p, cand.stage.state = _restore(ckpt, cand.stage.p, cand.stage.state)
         history, step = ckpt["history"], ckpt["step"]
-        log(f"resuming at step {step} of {options.steps} ({cand.name})")
+        more = f", {options.steps - planned} more than it was started with" if options.steps > planned else ""
+        log(f"resuming at step {step} of {options.steps} ({cand.name}{more})")
 
     bar = _progress(options.steps, progress)
     bar.update(step)
@@ -318,23 +324,23 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
                 log(summary)
         bar.set_description(cand.name)
         for i in range(step, options.steps):
-            config = _step(cand, schedule(i, options.steps), history, config, log)
+            config = _step(cand, extended(i, planned), history, config, log)
             stop.check()  # a stop Python swallowed (diffhair.stop) counts from here
             bar.update(1)
             bar.set_postfix(loss=f"{history[-1]['total']:.4f}")
             if on_step is not None:
                 on_step(i + 1, history)
             if (i + 1) % 25 == 0:
-                _save_progress(out, cand, history, i + 1, fingerprint, phase, config)
+                _save_progress(out, cand, history, i + 1, fingerprint, phase, config, planned)
     except KeyboardInterrupt:
         bar.close()
         if cand.stage is None:  # interrupted before its first step: its initial state
             cand.stage = AdamStage(cand.problem, config, cand.p0)
         _save_progress(out, cand, history if phase == "main" else [], len(history) if phase == "main" else 0,
-                       fingerprint, phase, config)
+                       fingerprint, phase, config, planned)
         raise FitInterrupted(out) from None
     bar.close()
-    _save_progress(out, cand, history, options.steps, fingerprint, phase, config)
+    _save_progress(out, cand, history, options.steps, fingerprint, phase, config, planned)
     clock.lap("adam")
 
     try:  # the checkpoint holds every step: --resume does only what follows
@@ -505,7 +511,8 @@ def _finish(out: Path, target: Target, cand: Candidate, style: Style, hair, shad
             "length_ratio": [float(x) for x in _range(geo["length"][real] / np.maximum(base["length"][real], 1e-9))],
             "turning_change_rad": [float(x) for x in _range(geo["turning"][real] - base["turning"][real])],
         },
-        "options": {k: v for k, v in options.fingerprint(b"").items() if k not in ("drawing",)},
+        "options": {k: v for k, v in options.fingerprint(b"").items() if k not in ("drawing",)} | {
+            "steps": options.steps},
         "loss_history": {k: [float(hh[k]) for hh in history] for k in ("total",) + TERMS},
     }
     report.write_outputs(out, target, style, layers, rep, src.full_size)
@@ -546,17 +553,17 @@ def _check_out(out: Path) -> None:
 
 
 def _save_progress(out: Path, cand: Candidate, history: list, step: int, fingerprint: dict, phase: str,
-                   config: RenderConfig) -> None:
+                   config: RenderConfig, planned: int) -> None:
     """The checkpoint, then the style it holds: wherever a checkpoint is, a style.json of at
     least that progress is beside it (both written atomically), and no earlier fit's outputs."""
     report.clear_outputs(out)
-    _save_checkpoint(out, cand, history, step, fingerprint, phase, config)
+    _save_checkpoint(out, cand, history, step, fingerprint, phase, config, planned)
     hair, shading = cand.stage.hair()
     save_style(to_style(cand.style, cand.layout, hair, shading), out / "style.json")
 
 
 def _save_checkpoint(out: Path, cand: Candidate, history: list, step: int, fingerprint: dict,
-                     phase: str = "main", config: RenderConfig | None = None) -> None:
+                     phase: str = "main", config: RenderConfig | None = None, planned: int | None = None) -> None:
     import io
 
     p_leaves = jax.tree.leaves(cand.stage.p)
@@ -564,6 +571,7 @@ def _save_checkpoint(out: Path, cand: Candidate, history: list, step: int, finge
     arrays = {f"p{i}": np.asarray(x) for i, x in enumerate(p_leaves)}
     arrays |= {f"s{i}": np.asarray(x) for i, x in enumerate(s_leaves)}
     meta = {"fingerprint": fingerprint, "template": cand.name, "step": step, "history": history,
+            "planned": planned if planned is not None else step,
             "phase": phase, "n_p": len(p_leaves), "n_s": len(s_leaves),
             # the renderer's capacities as they stood: a resumed fit runs the very same programs
             "config": asdict(config) if config is not None else None}
@@ -580,34 +588,46 @@ def _load_checkpoint(path: Path, fingerprint: dict, steps: int) -> dict | None:
     try:
         with open(path, "rb") as f, np.load(f, allow_pickle=False) as z:  # closed even when not a zip
             meta = json.loads(bytes(z["meta"]).decode())
-            _check_checkpoint_meta(meta, steps)
+            _check_code(path, meta, fingerprint)  # first: another version's metadata may differ
+            _check_checkpoint_meta(meta)
             meta["p"] = [z[f"p{i}"] for i in range(meta["n_p"])]
             meta["s"] = [z[f"s{i}"] for i in range(meta["n_s"])]
     except (OSError, ValueError, KeyError, TypeError, UnicodeDecodeError, zipfile.BadZipFile, EOFError) as e:
         raise DiffhairError(f"--resume: {path} is not a diffhair checkpoint ({e})") from None
-    if meta["fingerprint"].get("code") != fingerprint["code"]:
-        raise DiffhairError(f"--resume: {path} was written by another version of diffhair "
-                            f"({meta['fingerprint'].get('code') or 'an older one'}, this is {fingerprint['code']}); "
-                            f"fit again without --resume")
     if meta["fingerprint"] != fingerprint:
         diff = sorted(k for k in fingerprint if meta["fingerprint"].get(k) != fingerprint[k])
         raise DiffhairError(f"--resume: {path} belongs to another fit (differs in {', '.join(diff)})")
+    least = max(meta["planned"], meta["step"])
+    if steps < least:
+        raise DiffhairError(f"--resume: {path} is a fit of {meta['planned']} steps that has done {meta['step']}; "
+                            f"--steps {steps} would not continue it (give --steps {least} or more)")
     return meta
 
 
-def _check_checkpoint_meta(meta, steps: int) -> None:
+def _check_code(path: Path, meta, fingerprint: dict) -> None:
+    """Refuse a checkpoint of other code (the resumed fit would not be the uninterrupted one)."""
+    theirs = meta.get("fingerprint") if isinstance(meta, dict) else None
+    theirs = theirs.get("code") if isinstance(theirs, dict) else None
+    if theirs != fingerprint["code"]:
+        raise DiffhairError(f"--resume: {path} was written by another version of diffhair "
+                            f"({theirs or 'an older one'}, this is {fingerprint['code']}); fit again without --resume")
+
+
+def _check_checkpoint_meta(meta) -> None:
     """A checkpoint's metadata as ``_save_checkpoint`` writes it, or ValueError/TypeError."""
     if not isinstance(meta, dict):
         raise TypeError(f"metadata is a JSON {type(meta).__name__}, not an object")
-    kinds = {"fingerprint": dict, "template": str, "step": int, "history": list, "phase": str, "n_p": int,
-             "n_s": int}
+    kinds = {"fingerprint": dict, "template": str, "step": int, "history": list, "phase": str, "planned": int,
+             "n_p": int, "n_s": int}
     for key, kind in kinds.items():
         if not isinstance(meta.get(key), kind) or isinstance(meta.get(key), bool):
             raise TypeError(f"metadata {key!r} is missing or not a {kind.__name__}")
     if meta["phase"] not in ("trials", "main"):
         raise ValueError(f"metadata phase {meta['phase']!r}")
-    if not 0 <= meta["step"] <= steps or len(meta["history"]) != meta["step"]:
-        raise ValueError(f"step {meta['step']} with {len(meta['history'])} steps of history, of {steps}")
+    if not 0 <= meta["step"] <= 100_000 or len(meta["history"]) != meta["step"]:
+        raise ValueError(f"step {meta['step']} with {len(meta['history'])} steps of history")
+    if not 1 <= meta["planned"] <= 100_000:
+        raise ValueError(f"a fit planned for {meta['planned']} steps")
     if not all(isinstance(h, dict) and all(isinstance(v, (int, float)) for v in h.values()) for h in meta["history"]):
         raise TypeError("history entries are not objects of numbers")
     if not (0 < meta["n_p"] < 1000 and 0 < meta["n_s"] < 1000):

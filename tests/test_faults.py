@@ -2,6 +2,7 @@
 checkpoint and a valid style.json, and --resume reaches the quality of an uninterrupted fit; a
 crash in the middle of writing never leaves a truncated file."""
 
+import dataclasses
 import json
 import os
 import signal
@@ -176,5 +177,18 @@ def test_an_interrupted_and_resumed_fit_is_the_uninterrupted_one_bit_for_bit(tmp
     assert meta["step"] == 7 and meta["config"]["width"] == 64
     fit(DRAWING, tmp_path / "cut", options, resume=True, progress=False, log=lambda *_: None)
     assert (tmp_path / "cut" / "style.json").read_bytes() == (tmp_path / "whole" / "style.json").read_bytes()
+    style_12 = (tmp_path / "whole" / "style.json").read_bytes()
     whole, cut = _report(tmp_path / "whole"), _report(tmp_path / "cut")
     assert cut["loss_history"] == whole["loss_history"] and cut["hair_iou"] == whole["hair_iou"]
+
+    # A finished fit extended by --resume with more steps continues from its checkpoint: the
+    # same 12 steps, then 4 at the schedule's final settings, whichever way the 12 were reached.
+    lines = []
+    longer = dataclasses.replace(options, steps=16)
+    fit(DRAWING, tmp_path / "whole", longer, resume=True, progress=False, log=lines.append)
+    assert "resuming at step 12 of 16 (bob, 4 more than it was started with)" in lines
+    fit(DRAWING, tmp_path / "cut", longer, resume=True, progress=False, log=lambda *_: None)
+    extended = _report(tmp_path / "whole")
+    assert extended["steps"] == 16 and {k: v[:12] for k, v in extended["loss_history"].items()} == whole["loss_history"]
+    assert (tmp_path / "cut" / "style.json").read_bytes() == (tmp_path / "whole" / "style.json").read_bytes()
+    assert (tmp_path / "whole" / "style.json").read_bytes() != style_12

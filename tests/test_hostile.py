@@ -300,7 +300,7 @@ def test_render_angles_must_be_finite_and_in_range(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("damage", ["random bytes", "half a file", "meta a list", "meta without step",
-                                    "step past the end", "history of strings"])
+                                    "step past its history", "planned for no steps", "history of strings"])
 def test_a_damaged_checkpoint_is_one_line_on_resume(tmp_path, capsys, damage):
     """What --resume finds in checkpoint.npz is checked before any of it is used."""
     from diffhair.fit.run import CHECKPOINT, FitOptions
@@ -309,14 +309,16 @@ def test_a_damaged_checkpoint_is_one_line_on_resume(tmp_path, capsys, damage):
     out.mkdir()
     good = {"fingerprint": FitOptions(head_box=BOB_BOX).fingerprint((DRAWINGS / "bob.png").read_bytes()),
             "template": "bob", "step": 2, "history": [{"total": 1.0}, {"total": 0.9}], "phase": "main",
-            "n_p": 1, "n_s": 1}
+            "planned": 2, "n_p": 1, "n_s": 1}
     meta = dict(good)
     if damage == "meta a list":
         meta = [1, 2]
     elif damage == "meta without step":
         del meta["step"]
-    elif damage == "step past the end":
-        meta.update(step=500, history=[{"total": 1.0}] * 500)
+    elif damage == "step past its history":
+        meta["step"] = 5
+    elif damage == "planned for no steps":
+        meta["planned"] = 0
     elif damage == "history of strings":
         meta["history"] = ["a", "b"]
     buf = io.BytesIO()
@@ -353,6 +355,25 @@ def test_a_checkpoint_of_other_code_is_refused_on_resume(tmp_path, capsys, code)
     code = main(["fit", str(DRAWINGS / "bob.png"), "--out", str(out), "--head-box", ",".join(map(str, BOB_BOX)),
                  "--resume"])
     _one_line_exit_2(code, capsys.readouterr().err.strip().splitlines(), "another version of diffhair")
+
+
+@pytest.mark.parametrize("planned, done", [(40, 10), (20, 40)])
+def test_resuming_with_fewer_steps_than_the_checkpoint_is_refused(tmp_path, capsys, planned, done):
+    """A fit continues with as many steps as it was started with, or more (the extra ones at
+    the schedule's end); fewer would be another fit, neither the started one nor a fresh one."""
+    from diffhair.fit.run import CHECKPOINT, FitOptions
+
+    out = tmp_path / "o"
+    out.mkdir()
+    meta = {"fingerprint": FitOptions(head_box=BOB_BOX).fingerprint((DRAWINGS / "bob.png").read_bytes()),
+            "template": "bob", "step": done, "history": [{"total": 1.0}] * done, "phase": "main",
+            "planned": planned, "n_p": 1, "n_s": 1}
+    buf = io.BytesIO()
+    np.savez(buf, meta=np.frombuffer(json.dumps(meta).encode(), np.uint8), p0=np.zeros(3), s0=np.zeros(3))
+    (out / CHECKPOINT).write_bytes(buf.getvalue())
+    code = main(["fit", str(DRAWINGS / "bob.png"), "--out", str(out), "--head-box", ",".join(map(str, BOB_BOX)),
+                 "--resume", "--steps", "30"])
+    _one_line_exit_2(code, capsys.readouterr().err.strip().splitlines(), "give --steps 40 or more")
 
 
 def test_the_code_version_follows_the_source(tmp_path):
