@@ -224,19 +224,19 @@ def style_from_dict(d: Any) -> Style:
         link_distance=_num(spec_d.get("link_distance", ds.link_distance), "shading.specular.link_distance", 0.0, MAX_COORD),
         strip_width=_num(spec_d.get("strip_width", ds.strip_width), "shading.specular.strip_width", 0.0, MAX_COORD),
         zigzag=_num(spec_d.get("zigzag", ds.zigzag), "shading.specular.zigzag", 0.0, 4.0),
-        color=_color(spec_d.get("color", ds.color), "shading.specular.color"),
+        color=_color(spec_d.get("color", list(ds.color)), "shading.specular.color"),
     )
     out_d = _obj(sh.get("outline", {}), "shading.outline")
     outline = Outline(
         threshold=_num(out_d.get("threshold", default.outline.threshold), "shading.outline.threshold", 1e-3, 10.0),
-        color=_color(out_d.get("color", default.outline.color), "shading.outline.color"),
+        color=_color(out_d.get("color", list(default.outline.color)), "shading.outline.color"),
     )
-    light = _vec(sh.get("light_direction", default.light_direction), "shading.light_direction", 3)
+    light = _vec(sh.get("light_direction", list(default.light_direction)), "shading.light_direction", 3)
     if math.hypot(*light) < 1e-6:
         raise StyleError("shading.light_direction: must not be the zero vector")
     shading = Shading(
         light_direction=light,
-        light_color=_color(sh.get("light_color", default.light_color), "shading.light_color"),
+        light_color=_color(sh.get("light_color", list(default.light_color)), "shading.light_color"),
         hair_tones=_tones(sh.get("hair_tones", _tones_dict(default.hair_tones)), "shading.hair_tones"),
         skin_tones=_tones(sh.get("skin_tones", _tones_dict(default.skin_tones)), "shading.skin_tones"),
         outline=outline,

@@ -24,6 +24,14 @@ from diffhair.runtime import keep_freed_memory  # noqa: E402
 
 keep_freed_memory()  # as the command line does: the session's fits and renders run as users' do
 
+# Property tests draw the same examples on every run (a failure in CI is a failure here, not a
+# draw), and keep no example database between runs; HYPOTHESIS_PROFILE=explore draws new ones.
+from hypothesis import settings  # noqa: E402
+
+settings.register_profile("repeatable", derandomize=True, database=None, print_blob=True)
+settings.register_profile("explore", derandomize=False, database=None, print_blob=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "repeatable"))
+
 jax.config.update("jax_compilation_cache_dir", os.environ["DIFFHAIR_CACHE"])
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 

@@ -88,3 +88,64 @@ def test_export_bad_output_is_one_line_and_exit_2(tmp_path, capsys):
     assert main(["export", str(style), "--out", str(tmp_path / "no" / "x.glb")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and all("--out" in line for line in err)
+
+
+def _glb_arrays(path: Path) -> tuple[dict, dict[str, dict[str, np.ndarray]]]:
+    """The document and, for each mesh by name, its attributes and indices as arrays (read
+    from the binary chunk here, not through the exporter's code)."""
+    data = path.read_bytes()
+    doc = _gltf_json(path)
+    json_length = struct.unpack_from("<I", data, 12)[0]
+    bin_length, kind = struct.unpack_from("<I4s", data, 20 + json_length)
+    assert kind == b"BIN\0"
+    binary = data[28 + json_length:28 + json_length + bin_length]
+    width = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}
+
+    def accessor(i: int) -> np.ndarray:
+        acc = doc["accessors"][i]
+        view = doc["bufferViews"][acc["bufferView"]]
+        dtype = {5126: np.float32, 5125: np.uint32}[acc["componentType"]]
+        arr = np.frombuffer(binary, dtype, acc["count"] * width[acc["type"]], view["byteOffset"])
+        return arr.reshape(acc["count"], -1) if width[acc["type"]] > 1 else arr
+
+    meshes = {}
+    for mesh in doc["meshes"]:
+        prim = mesh["primitives"][0]
+        meshes[mesh["name"]] = {k: accessor(i) for k, i in prim["attributes"].items()} | {
+            "indices": accessor(prim["indices"])}
+    return doc, meshes
+
+
+def test_the_glb_holds_the_toon_tones_the_head_and_the_style_itself(tmp_path):
+    """What a viewer reads from the file: each hair vertex coloured with the tone its normal
+    gets under the style's light (SPEC 3.2's ramp), the head a sphere of the style's head in its
+    skin tone, and the style file embedded so that it loads back unchanged."""
+    from diffhair.gl.textures import RAMP_TEXELS
+    from diffhair.style import load_style, style_from_dict, style_to_dict
+
+    path = _style(tmp_path, "long")
+    style = load_style(path)
+    out = tmp_path / "long.glb"
+    assert main(["export", str(path), "--out", str(out)]) == 0
+    doc, meshes = _glb_arrays(out)
+    hair, head = meshes["hair"], meshes["head"]
+    sh = style.shading
+    light = np.asarray(sh.light_direction, np.float64)
+    ndotl = hair["NORMAL"].astype(np.float64) @ (light / np.linalg.norm(light))
+    thresholds = np.asarray(sh.hair_tones.thresholds)
+    tone = np.searchsorted(thresholds, ndotl, side="right")
+    clear = np.abs(ndotl[:, None] - thresholds[None]).min(1) > 2.0 / RAMP_TEXELS
+    want = np.asarray(sh.hair_tones.colors, np.float32)[tone]
+    assert clear.mean() > 0.8 and len(np.unique(tone[clear])) >= 2  # the test sees more than one tone
+    np.testing.assert_allclose(hair["COLOR_0"][clear, :3], want[clear], atol=1e-6)
+    assert np.all(hair["COLOR_0"][:, 3] == 1.0) and hair["indices"].max() < len(hair["POSITION"])
+
+    radius = np.linalg.norm(head["POSITION"] - np.asarray(style.head_center, np.float32), axis=1)
+    np.testing.assert_allclose(radius, style.head_radius, rtol=1e-5)
+    np.testing.assert_allclose(head["COLOR_0"][:, :3], np.broadcast_to(sh.skin_tones.colors[0], (len(radius), 3)),
+                               atol=1e-6)
+    assert len(head["indices"]) % 3 == 0 and head["indices"].max() < len(radius)
+
+    embedded = doc["scenes"][0]["extras"]["diffhair_style"]
+    assert style_to_dict(style_from_dict(embedded)) == style_to_dict(style)
+    assert json.loads(path.read_text()) == json.loads(json.dumps(embedded))

@@ -55,13 +55,78 @@ def test_any_mutation_is_a_style_or_a_style_error(d):
         assert "\n" not in str(e)
 
 
-@settings(max_examples=200, deadline=None)
-@given(st.binary(max_size=300) | st.text(max_size=300).map(str.encode))
-def test_any_bytes_are_a_style_or_a_style_error(tmp_path_factory, data):
+# The smallest style file: the required fields only (129 bytes); everything else has a default.
+MINIMAL = (b'{"format":"diffhair-style","version":1,"head":{"center":[0,0,0],"radius":1},'
+           b'"strands":[{"points":[[0,1,0],[0,2,0]],"width":0.1}]}')
+# What byte edits put in: JSON's own characters, so that most edits still parse and reach the
+# style checks (random bytes almost never do: they test only the JSON reader).
+JSON_BYTES = b'0123456789.-+eE,:[]{}" nultrfasxyzwidhpoc'
+
+
+def _load_bytes(tmp_path_factory, data: bytes):
+    """The style ``data`` holds, or the StyleError's message (one line, always)."""
     path = tmp_path_factory.mktemp("bytes") / "s.json"
     path.write_bytes(data)
-    with pytest.raises(StyleError):
-        load_style(path)  # no byte string this short is a whole style
+    try:
+        return load_style(path)
+    except StyleError as e:
+        assert "\n" not in str(e) and str(e)
+        return str(e)
+
+
+def test_a_minimal_style_file_loads_with_the_documented_defaults(tmp_path_factory):
+    from diffhair.style import Shading
+
+    style = _load_bytes(tmp_path_factory, MINIMAL)
+    assert not isinstance(style, str), style
+    assert style.shading == Shading() and style.particles == 2000 and style.strands[0].level == 1
+    assert style_to_dict(style_from_dict(style_to_dict(style))) == style_to_dict(style)
+
+
+@st.composite
+def edited_bytes(draw, base: bytes = MINIMAL):
+    data = bytearray(base)
+    for _ in range(draw(st.integers(1, 4))):
+        at = draw(st.integers(0, len(data)))
+        kind = draw(st.sampled_from(["replace", "insert", "delete"]))
+        byte = draw(st.sampled_from(JSON_BYTES) | st.integers(0, 255))
+        if kind == "insert" or at == len(data):
+            data.insert(at, byte)
+        elif kind == "replace":
+            data[at] = byte
+        else:
+            del data[at]
+    return bytes(data)
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.binary(max_size=300) | st.text(max_size=300).map(str.encode) | edited_bytes())
+def test_any_bytes_are_a_style_or_a_style_error(tmp_path_factory, data):
+    """Random bytes, and byte edits of the smallest style file (which reach past the JSON reader
+    into every check of the format): a style that saves and loads back to itself, or one line."""
+    style = _load_bytes(tmp_path_factory, data)
+    if not isinstance(style, str):
+        path = tmp_path_factory.mktemp("saved") / "s.json"
+        save_style(style, path)
+        assert style_to_dict(load_style(path)) == style_to_dict(style)
+
+
+def test_byte_edits_reach_the_style_checks(tmp_path_factory):
+    """The edits above are worth running: of 300 (a fixed seed), a good share are JSON that the
+    style checks must judge, some refused and some accepted, not just unparseable text."""
+    outcomes = {"not json": 0, "refused": 0, "accepted": 0}
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        data = bytearray(MINIMAL)
+        for _ in range(rng.integers(1, 3)):
+            at = int(rng.integers(0, len(data)))
+            data[at] = JSON_BYTES[rng.integers(0, len(JSON_BYTES))]
+        result = _load_bytes(tmp_path_factory, bytes(data))
+        if isinstance(result, str):
+            outcomes["not json" if "not valid JSON" in result else "refused"] += 1
+        else:
+            outcomes["accepted"] += 1
+    assert outcomes["refused"] >= 45 and outcomes["accepted"] >= 3, outcomes
 
 
 # ----------------------------------------------------------------------------- accepted styles
@@ -138,3 +203,13 @@ def test_accepted_styles_render_without_nan_and_round_trip(tmp_path_factory, jax
     for name in ("composite", "coverage", "outline", "highlight", "depth"):
         assert np.isfinite(np.asarray(getattr(layers, name))).all(), f"jax {name}"
         assert np.isfinite(getattr(gl_layers, name)).all(), f"gl {name}"
+
+
+def test_property_tests_draw_the_same_examples_on_every_run():
+    """CI runs the examples a developer ran: the profile tests/conftest.py loads is derandomized."""
+    import os
+
+    from hypothesis import settings as current
+
+    if os.environ.get("HYPOTHESIS_PROFILE", "repeatable") == "repeatable":
+        assert current.default.derandomize and current.default.database is None
