@@ -150,9 +150,14 @@ def test_view_window_shows_what_the_headless_renderer_draws(tmp_path):
     import subprocess
     import sys
 
-    pytest.importorskip("glfw")
+    from tests.needs import missing
+
+    try:
+        import glfw  # noqa: F401
+    except ImportError:
+        missing("glfw is not installed (the test extras install it)")
     if shutil.which("xvfb-run") is None:
-        pytest.skip("xvfb-run is not installed (.ci/run installs Debian's xvfb)")
+        missing("xvfb-run is not installed (Debian's xvfb)")
     style = tmp_path / "s.json"
     main(["templates", "--export", "bob", str(style)])
     shot, want = tmp_path / "window.png", tmp_path / "headless.png"

@@ -25,10 +25,26 @@ DRAWINGS = Path(__file__).resolve().parents[1] / "docs" / "drawings"
 BOB_BOX = (151, 145, 361, 355)
 
 
-def _cli(*args, cwd=None):
+def _cli(*args, cwd=None, preexec_fn=None):
     r = subprocess.run([sys.executable, "-m", "diffhair.cli", *map(str, args)], capture_output=True, text=True,
-                       cwd=cwd, timeout=600)
+                       cwd=cwd, timeout=600, preexec_fn=preexec_fn)
     return r.returncode, r.stderr.strip().splitlines()
+
+
+def _as_one_bound_by_permissions():
+    """In the child, before it execs: give up the capabilities that let root write anywhere
+    (CAP_DAC_OVERRIDE, CAP_DAC_READ_SEARCH), so a read-only folder is read-only to it too."""
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    for cap in (1, 2):
+        if libc.prctl(24, cap, 0, 0, 0) != 0:  # PR_CAPBSET_DROP
+            raise OSError(ctypes.get_errno(), "prctl(PR_CAPBSET_DROP)")
+
+
+def _can_drop_root_write_rights() -> bool:
+    r = subprocess.run([sys.executable, "-c", "pass"], preexec_fn=_as_one_bound_by_permissions, capture_output=True)
+    return r.returncode == 0
 
 
 def _one_line_exit_2(code, err, needle):
@@ -407,17 +423,35 @@ def test_unwritable_output_folders(tmp_path):
         (["templates", "--export", "bob", blocker / "x.json"], "a-file"),
         (["fit", drawing, "--out", blocker / "sub"], "--out"),
     ]
-    import os
-
-    if os.geteuid() != 0:  # root writes anywhere: a read-only folder means nothing to it
-        locked = tmp_path / "locked"
-        locked.mkdir(mode=0o500)
-        cases += [(["render", style, "--out", locked / "x.png"], "locked"),
-                  (["fit", drawing, "--out", locked / "sub"], "locked")]
     for args, needle in cases:
         code, err = _cli(*args)
         _one_line_exit_2(code, err, needle)
     assert blocker.read_text() == "not a folder"
+
+
+def test_read_only_output_folders(tmp_path):
+    """A folder the user may not write to. Root writes anywhere, and CI runs as root: there the
+    commands run without the capabilities that allow it, as a user's would."""
+    import os
+
+    preexec = None
+    if os.geteuid() == 0:
+        if not _can_drop_root_write_rights():
+            from tests.needs import missing
+
+            missing("running as root without CAP_SETPCAP: cannot make a folder read-only to the commands")
+        preexec = _as_one_bound_by_permissions
+    style = tmp_path / "s.json"
+    save_style(template("bob"), style)
+    locked = tmp_path / "locked"
+    locked.mkdir(mode=0o500)
+    (locked / "old").mkdir(mode=0o500)
+    for args in (["render", style, "--out", locked / "x.png"], ["export", style, "--out", locked / "x.glb"],
+                 ["templates", "--export", "bob", locked / "x.json"], ["fit", DRAWINGS / "bob.png", "--out", locked / "sub"],
+                 ["fit", DRAWINGS / "bob.png", "--out", locked / "old"]):
+        code, err = _cli(*args, preexec_fn=preexec)
+        _one_line_exit_2(code, err, "locked")
+    assert sorted(p.name for p in locked.iterdir()) == ["old"] and not any((locked / "old").iterdir())
 
 
 def test_a_full_disk_leaves_no_half_written_file(tmp_path, monkeypatch, capsys):
