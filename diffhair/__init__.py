@@ -2,16 +2,28 @@
 
 __version__ = "0.1.0"
 
-from .camera import Camera as Camera
-from .camera import head_camera as head_camera
-from .errors import DiffhairError as DiffhairError
-from .errors import StyleError as StyleError
-from .model import HairLayout as HairLayout
-from .model import HairParams as HairParams
-from .model import ShadingParams as ShadingParams
-from .model import build as build
-from .model import particles as particles
-from .style import Style as Style
-from .style import load_style as load_style
-from .style import save_style as save_style
-from .templates import template as template
+# The public names load on first use (PEP 562): ``import diffhair.cli`` must not import JAX, so
+# that the command line answers --help and bad arguments at once and has its Ctrl-C handling in
+# place before the heavy imports begin.
+_EXPORTS = {
+    "Camera": "camera", "head_camera": "camera",
+    "DiffhairError": "errors", "StyleError": "errors",
+    "HairLayout": "model", "HairParams": "model", "ShadingParams": "model", "build": "model", "particles": "model",
+    "Style": "style", "load_style": "style", "save_style": "style",
+    "template": "templates",
+}
+__all__ = ["__version__", *_EXPORTS]
+
+
+def __getattr__(name: str):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'diffhair' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+    globals()[name] = value  # later lookups skip this function
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_EXPORTS))

@@ -10,6 +10,7 @@ from pathlib import Path
 from .errors import DiffhairError
 
 LAYERS = ("composite", "hair", "outline", "highlight", "diffuse", "depth")
+DEPTH_FARTHEST = 32 / 255  # the gray of the farthest hair in a depth PNG (no hair: 0)
 MOTIONS = ("sway", "nod", "turn", "wind")  # diffhair.physics.MOTIONS (not imported: keeps --help fast)
 
 
@@ -152,10 +153,16 @@ def main(argv: list[str] | None = None) -> int:
     """The command line; ``argv`` None: this process's own (then a stopped run exits at once)."""
     from .stop import stop_on_signals
 
-    args = _parser().parse_args(argv)
-    # SIGTERM stops like Ctrl-C, so a fit can write its checkpoint.
+    # SIGTERM stops like Ctrl-C, so a fit can write its checkpoint. First of all: a stop while
+    # the heavy modules load is a stop too, not a traceback.
     with stop_on_signals(final=argv is None):
-        code = _run(args)
+        try:
+            args = _parser().parse_args(argv)
+        except KeyboardInterrupt:
+            print("diffhair: interrupted", file=sys.stderr)
+            code = 130
+        else:
+            code = _run(args)
     if code == 130 and argv is None:
         # A stop may abandon an XLA compile on JAX's threads; the interpreter's teardown under
         # them crashed (exit 139). Everything is written by now: leave without the teardown.
@@ -166,7 +173,13 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(args) -> int:
+    from . import stop
+
     try:
+        import jax  # noqa: F401  (the slowest imports, first: a stop meanwhile waits for them, diffhair.stop)
+        import numpy  # noqa: F401
+
+        stop.check()
         if args.command in ("fit", "demo", "eval", "render", "animate", "view", "bench"):
             from .runtime import keep_freed_memory, use_compile_cache
 
@@ -326,7 +339,8 @@ def _render(args) -> int:
         d = image
         has = d > 0
         lo, hi = (d[has].min(), d[has].max()) if has.any() else (0.0, 1.0)
-        image = np.where(has, 1.0 - (d - lo) / max(hi - lo, 1e-6), 0.0)
+        # near 255, the farthest hair 32: still apart from where no hair is (0)
+        image = np.where(has, 1.0 - (1.0 - DEPTH_FARTHEST) * (d - lo) / max(hi - lo, 1e-6), 0.0)
     save_png(out, image)
     print(f"wrote {out} ({args.layer}, {w}x{h}, {args.backend})")
     return 0

@@ -1,7 +1,8 @@
 """Stopping on Ctrl-C or SIGTERM.
 
 The handler raises KeyboardInterrupt wherever Python is, so a long compile or a slow write stops
-at once. Where Python swallows it (raised inside a garbage-collection callback or a finaliser, it
+at once, except inside an import (a native module stopped half-initialised breaks the process),
+where it waits for the next :func:`check` as it does inside :func:`deferred`. Where Python swallows it (raised inside a garbage-collection callback or a finaliser, it
 is only reported as "Exception ignored"), the request stays set, the report is not printed, and
 long-running work (the fit's steps) raises it again at its next :func:`check`.
 
@@ -26,8 +27,19 @@ def _handler(signum, frame):
     if _requested:  # the stop asked for is under way
         return
     _requested = True
-    if not _deferring:  # inside deferred(): noted, raised at the next check()
+    # Inside deferred(), or inside an import: noted, raised at the next check(). A native
+    # module (jaxlib's, above all) interrupted while it initialises leaves the process broken:
+    # an ImportError, SIGSEGV or abort a moment later (seen for stops 0.1-0.3 s after start).
+    if not _deferring and not _importing(frame):
         raise KeyboardInterrupt
+
+
+def _importing(frame) -> bool:
+    while frame is not None:
+        if frame.f_code.co_filename.startswith("<frozen importlib"):
+            return True
+        frame = frame.f_back
+    return False
 
 
 def check() -> None:

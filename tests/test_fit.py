@@ -293,6 +293,19 @@ def fitted_examples(tmp_path_factory):
 
 
 @pytest.mark.slow
+def test_demo_resumed_after_it_finished_is_the_same_fit(fitted_examples):
+    """``diffhair demo --resume`` on a finished demo: the checkpoint holds every Adam step, so
+    only the finish runs again, and it writes the very same style."""
+    out = fitted_examples["bob"]
+    first = (out / "style.json").read_bytes()
+    r = subprocess.run([sys.executable, "-m", "diffhair.cli", "demo", "--out", str(out), "--resume"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "resuming at step 150 of 150" in r.stdout + r.stderr
+    assert (out / "style.json").read_bytes() == first
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("name", list(EXAMPLES))
 def test_example_drawings_fit_their_ground_truth(fitted_examples, name):
     out = fitted_examples[name]

@@ -72,3 +72,34 @@ def test_a_stop_inside_deferred_work_waits_for_the_next_check():
         assert done
         with pytest.raises(KeyboardInterrupt):
             stop.check()
+
+
+def test_a_stop_inside_an_import_waits_for_the_import_to_finish(tmp_path, monkeypatch):
+    """A native module interrupted while it initialises breaks the process (jaxlib's: an
+    ImportError, SIGSEGV or abort); so inside an import a stop is noted, the import completes,
+    and the stop is raised at the next check."""
+    import importlib
+    import sys
+
+    (tmp_path / "slow_module.py").write_text(
+        "import os, signal\nos.kill(os.getpid(), signal.SIGINT)\nfor _ in range(10000):\n    pass\nDONE = True\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with stop.stop_on_signals():
+        module = importlib.import_module("slow_module")  # no KeyboardInterrupt here
+        assert module.DONE
+        with pytest.raises(KeyboardInterrupt):
+            stop.check()
+    sys.modules.pop("slow_module", None)
+
+
+def test_the_command_line_module_loads_without_jax():
+    """``diffhair --help`` and bad arguments answer at once, and the stop handler is in place
+    before the heavy imports start (diffhair/__init__.py loads its names on first use)."""
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-c", "import sys, diffhair.cli; print(sorted(m for m in ('jax', 'numpy', "
+                        "'moderngl') if m in sys.modules)); import diffhair; print(diffhair.template.__module__)"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["[]", "diffhair.templates"]
