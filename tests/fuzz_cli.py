@@ -76,69 +76,79 @@ def make_files(folder: Path) -> dict[str, Path]:
     return f
 
 
-STYLES = ["bob.json", "long.json", "spiky.json", "minimal.json", "edited0.json", "edited1.json", "edited2.json",
-          "nan.json", "missing.json", "bob.png"]
-DRAWING_FILES = ["bob.png", "bob.png", "bob.png", "lines.png", "swept.jpg", "truncated.png", "random.png",
-                 "empty.png", "text.png", "white.png", "tiny.png", "missing.png", "bob.json"]
-sizes = st.sampled_from(["64", "64", "96", "48,40", "0", "-5", "16", "100000", "nan", "abc"])
-angles = st.sampled_from(["0", "30", "-45", "180", "nan", "inf", "-inf", "1e9", "x", "85", "90"])
-boxes = st.sampled_from([BOX, BOX, "1,2,3", "400,400,900,900", "0,0,0,0", "nan,1,2,3", "10,10,20,20"])
+# Each argument is drawn from values a user would give and from bad ones. Most runs use only the
+# good ones (else nearly every run stops at its first bad argument, and few fits would be stopped
+# mid-way); the rest mix both.
+GOOD_STYLES, BAD_STYLES = ["bob.json", "long.json", "spiky.json", "minimal.json"], [
+    "edited0.json", "edited1.json", "edited2.json", "nan.json", "missing.json", "bob.png"]
+GOOD_DRAWINGS, BAD_DRAWINGS = ["bob.png", "bob.png", "lines.png", "swept.jpg"], [
+    "truncated.png", "random.png", "empty.png", "text.png", "white.png", "tiny.png", "missing.png", "bob.json"]
+GOOD_ANGLES, BAD_ANGLES = ["0", "30", "-45", "180", "85"], ["nan", "inf", "-inf", "1e9", "x", "90"]
+GOOD_BOXES, BAD_BOXES = [BOX, "140,150,350,360"], ["1,2,3", "400,400,900,900", "0,0,0,0", "nan,1,2,3"]
 
 
 @st.composite
 def commands(draw) -> dict:
     """One command line, and what to do to it while it runs."""
-    kind = draw(st.sampled_from(["fit"] * 5 + ["render"] * 2 + ["export", "animate", "segment", "demo", "templates"]))
+    good = draw(st.integers(0, 9)) < 7
+
+    def pick(ok: list, bad: list):
+        return draw(st.sampled_from(ok if good else ok + bad + bad))
+
+    kind = draw(st.sampled_from(["fit"] * 6 + ["render"] * 2 + ["export", "animate", "segment", "demo", "templates"]))
     args: list[str] = [kind]
     prefill = None
     if kind in ("fit", "demo"):
         if kind == "fit":
-            args += ["{" + draw(st.sampled_from(DRAWING_FILES)) + "}"]
-            if draw(st.booleans()):
-                args += ["--head-box", draw(boxes)]
-            if draw(st.integers(0, 3)) == 0:
-                args += ["--mode", draw(st.sampled_from(["lines", "color", "paint"]))]
-            if draw(st.integers(0, 3)) == 0:
-                args += ["--template", draw(st.sampled_from(["bob", "long", "auto", "afro"]))]
-            if draw(st.integers(0, 5)) == 0:
-                args += ["--init", "{" + draw(st.sampled_from(STYLES)) + "}"]
-            if draw(st.integers(0, 5)) == 0:
-                args += ["--seed", draw(st.sampled_from(["0", "7", "-1", str(2**32), "x"]))]
-        args += ["--out", "{out}", "--steps", draw(st.sampled_from(["2", "4", "6", "30", "0", "-1", "x"])),
-                 "--size", draw(st.sampled_from(["64", "64", "96", "8", "4096", "x"]))]
+            drawing = pick(GOOD_DRAWINGS, BAD_DRAWINGS)
+            args += ["{" + drawing + "}"]
+            if drawing.startswith("bob") and draw(st.integers(0, 3)) > 0:
+                args += ["--head-box", pick(GOOD_BOXES, BAD_BOXES)]
+            if draw(st.integers(0, 3)) == 0 or drawing == "lines.png":
+                args += ["--mode", pick(["lines"] if drawing == "lines.png" else ["color", "lines"], ["paint"])]
+            if draw(st.integers(0, 2)) == 0:
+                args += ["--template", pick(["bob", "long", "spiky", "auto"], ["afro"])]
+            elif draw(st.integers(0, 4)) == 0:
+                args += ["--init", "{" + pick(GOOD_STYLES, BAD_STYLES) + "}"]
+            if draw(st.integers(0, 4)) == 0:
+                args += ["--seed", pick(["0", "7", str(2**32 - 1)], ["-1", str(2**32), "x"])]
+        args += ["--out", "{out}", "--steps", pick(["2", "4", "6", "30"], ["0", "-1", "x"]),
+                 "--size", pick(["64", "64", "96"], ["8", "4096", "x"])]
         if draw(st.integers(0, 2)) == 0:
             args += ["--resume"]
         prefill = draw(st.sampled_from([None, None, "finished", "interrupted", "junk"]))
     elif kind == "render":
-        args += ["{" + draw(st.sampled_from(STYLES)) + "}", "--out", "{out}/r.png", "--size", draw(sizes)]
-        for opt, values in (("--yaw", angles), ("--pitch", angles), ("--head-box", boxes),
-                            ("--layer", st.sampled_from(["composite", "hair", "depth", "diffuse", "bogus"])),
-                            ("--backend", st.sampled_from(["gl", "jax", "cuda"]))):
+        args += ["{" + pick(GOOD_STYLES, BAD_STYLES) + "}", "--out", "{out}/r.png", "--size",
+                 pick(["64", "96", "48,40", "16"], ["0", "-5", "100000", "nan", "abc"])]
+        for opt, ok, bad in (("--yaw", GOOD_ANGLES, BAD_ANGLES), ("--pitch", GOOD_ANGLES, BAD_ANGLES),
+                             ("--head-box", ["10,10,50,50"], BAD_BOXES),
+                             ("--layer", ["composite", "hair", "depth", "diffuse", "outline"], ["bogus"]),
+                             ("--backend", ["gl", "jax"], ["cuda"])):
             if draw(st.booleans()):
-                args += [opt, draw(values)]
+                args += [opt, pick(ok, bad)]
     elif kind == "export":
-        args += ["{" + draw(st.sampled_from(STYLES)) + "}", "--out",
-                 draw(st.sampled_from(["{out}/h.glb", "{out}/h.obj", "{out}/no/h.glb"]))]
+        args += ["{" + pick(GOOD_STYLES, BAD_STYLES) + "}", "--out",
+                 pick(["{out}/h.glb"], ["{out}/h.obj", "{out}/no/h.glb"])]
     elif kind == "animate":
-        args += ["{" + draw(st.sampled_from(STYLES)) + "}", "--out", draw(st.sampled_from(["{out}/a.gif",
-                                                                                          "{out}/a.mp4", "{out}/a.txt"])),
-                 "--frames", draw(st.sampled_from(["4", "8", "0", "-2", "100000", "x"])), "--size",
-                 draw(st.sampled_from(["48", "64", "0", "20000"])),
-                 "--motion", draw(st.sampled_from(["sway", "nod", "turn", "wind", "spin"]))]
+        args += ["{" + pick(GOOD_STYLES, BAD_STYLES) + "}", "--out", pick(["{out}/a.gif", "{out}/a.mp4"], ["{out}/a.txt"]),
+                 "--frames", pick(["4", "8"], ["0", "-2", "100000", "x"]), "--size", pick(["48", "64"], ["0", "20000"]),
+                 "--motion", pick(["sway", "nod", "turn", "wind"], ["spin"])]
     elif kind == "segment":
-        args += ["{" + draw(st.sampled_from(DRAWING_FILES)) + "}", "--out", "{out}/mask.png"]
-        if draw(st.booleans()):
-            args += ["--head-box", draw(boxes)]
-        if draw(st.booleans()):
-            args += ["--mode", draw(st.sampled_from(["lines", "color"]))]
+        drawing = pick(GOOD_DRAWINGS, BAD_DRAWINGS)
+        args += ["{" + drawing + "}", "--out", "{out}/mask.png"]
+        if drawing.startswith("bob") and draw(st.booleans()):
+            args += ["--head-box", pick(GOOD_BOXES, BAD_BOXES)]
+        if drawing == "lines.png":
+            args += ["--mode", "lines"]
     else:
-        args += draw(st.sampled_from([[], ["--export", "bob", "{out}/t.json"], ["--export", "afro", "{out}/t.json"],
-                                      ["--export", "bob", "{out}/no/t.json"]]))
+        args += pick([[], ["--export", "bob", "{out}/t.json"]], [["--export", "afro", "{out}/t.json"],
+                                                                 ["--export", "bob", "{out}/no/t.json"]])
     stop = None
-    if kind in ("fit", "demo", "animate", "render") and draw(st.integers(0, 2)) > 0:
-        stop = {"after_s": draw(st.floats(0.2, 45.0)), "signal": draw(st.sampled_from(["SIGINT", "SIGTERM"])),
+    if kind in ("fit", "demo", "animate", "render", "segment") and draw(st.integers(0, 3)) > 0:
+        # Fits at these sizes take 10 to 60 s here: a stop anywhere from loading to writing.
+        stop = {"after_s": draw(st.floats(0.2, 50.0)), "signal": draw(st.sampled_from(["SIGINT", "SIGTERM"])),
                 "twice": draw(st.booleans())}
-    return {"args": args, "stop": stop, "prefill": prefill}
+    return {"args": args, "stop": stop, "prefill": prefill, "good": good}
 
 
 def _prefill(out: Path, how: str | None, finished: Path, interrupted: Path) -> None:
@@ -223,7 +233,8 @@ def run_one(cmd: dict, files: dict, work: Path, env: dict, finished: Path, inter
     if code == 2 and state not in ("n/a",) and state != before and not (before == "complete" and state == "checkpoint"):
         problems.append(f"exit 2 changed the folder from {before} to {state}")
     shutil.rmtree(out, ignore_errors=True)
-    return {"argv": [a.replace(str(work), "WORK").replace(str(ROOT), "ROOT") for a in argv], "stop": stop,
+    return {"argv": [a.replace(str(work), "WORK").replace(str(ROOT), "ROOT") for a in argv], "good": cmd["good"],
+            "stop": stop,
             "signalled": signalled, "prefill": cmd["prefill"], "exit": code, "seconds": round(seconds, 1),
             "folder": state, "problems": problems, "stderr_tail": err[-3:]}
 
@@ -276,6 +287,9 @@ def main() -> int:
     summary = {"runs": len(records), "with_problems": len(bad), "exits": dict(exits), "commands": dict(kinds),
                "stopped": sum(r["signalled"] > 0 for r in records),
                "stopped_twice": sum(r["signalled"] == 2 for r in records),
+               # where the stopped fits were: nothing written yet, in their steps, or done/writing
+               "stopped_fits_left": dict(Counter(r["folder"] for r in records if r["signalled"] and r["folder"] != "n/a")),
+               "good_runs": sum(r["good"] for r in records),
                "folders": dict(Counter(r["folder"] for r in records if r["folder"] != "n/a")),
                "seconds": round(sum(r["seconds"] for r in records), 1)}
     print(json.dumps(summary))
