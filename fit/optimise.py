@@ -27,7 +27,8 @@ import optimistix as optx
 
 from diffhair.camera import Camera
 from diffhair.model import HairLayout, HairParams, ShadingParams, particles, particles_jit
-from diffhair.render.pipeline import RenderConfig, Sharpness, render_layers
+from diffhair.errors import DiffhairError
+from diffhair.render.pipeline import RenderConfig, Sharpness, memory_limit, pixel_slots, render_layers
 from diffhair.render.shade import smoothstep01, specular_term
 
 from . import losses
@@ -131,10 +132,39 @@ def extended(step: int, planned: int) -> Schedule:
     return schedule(min(step, planned), planned)
 
 
+#: What one Adam step's program holds beyond the JAX runtime, about: for each pixel slot of the
+#: planned (splat, tile) rows, and for each pixel of the working image (the target's maps and the
+#: pyramid). Fitted to XLA's own memory analysis of the compiled step (temporary buffers plus
+#: arguments) on bob at working sizes 128 to 2,048 and with strands 3 and 6 times wider: the
+#: estimate is 1 % to 30 % over it, and at 64 px 12 % (docs/limits.md).
+GRADIENT_BYTES_PER_SLOT = 20
+GRADIENT_BYTES_PER_PIXEL = 620
+GRADIENT_BYTES_BASE = 8 << 20  # the parameters, Adam's state and the fixed-size buffers
+
+
+def gradient_bytes(config: RenderConfig) -> int:
+    return int(GRADIENT_BYTES_BASE + GRADIENT_BYTES_PER_SLOT * pixel_slots(config)
+               + GRADIENT_BYTES_PER_PIXEL * config.width * config.height)
+
+
+def check_gradient_memory(config: RenderConfig) -> None:
+    """Refuse, in one line and before compiling it, a step that would need more than
+    :func:`diffhair.render.pipeline.memory_limit` (DIFFHAIR_MAX_GB)."""
+    need, limit = gradient_bytes(config), memory_limit()
+    if need > limit:
+        side = max(config.width, config.height)
+        fits = int(side * math.sqrt(limit / need)) // 16 * 16
+        raise DiffhairError(
+            f"fit: a step at {config.width}x{config.height} working pixels needs about {need / 2**30:.1f} GiB, over "
+            f"the {limit / 2**30:.1f} GiB limit (DIFFHAIR_MAX_GB); give a smaller --size (about {fits} would fit) or "
+            f"narrower strands, or raise the limit")
+
+
 class AdamStage:
     """Runs Adam steps of one problem; the state is plain arrays (for checkpoints)."""
 
     def __init__(self, problem: Problem, config: RenderConfig, p: FitParams, state=None):
+        check_gradient_memory(config)
         self.problem, self.config, self.p = problem, config, p
         self._step, adam = _step_fn(config)
         self.state = adam.init(p) if state is None else state
@@ -145,6 +175,7 @@ class AdamStage:
 
     def retarget(self, config: RenderConfig) -> None:
         """Use larger capacities (after an overflow): one new compile."""
+        check_gradient_memory(config)
         self.config = config
         self._step, _ = _step_fn(config)
 

@@ -38,7 +38,8 @@ from diffhair.templates import TEMPLATES, template
 
 from . import losses, report, trim
 from .metrics import score
-from .optimise import TERMS, WEIGHTS, AdamStage, Problem, extended, refine_shading, schedule, search_shading
+from .optimise import (TERMS, WEIGHTS, AdamStage, Problem, check_gradient_memory, extended, refine_shading, schedule,
+                       search_shading)
 from .params import FitParams
 from .source import Source, describe, face_tilt, open_source
 from .target import ANALYSIS_SIDE, Target, prepare_target
@@ -262,7 +263,6 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
     target = prepare_target(src.rgb, options.mode, src.head_box, options.size, name=str(drawing), hair=src.hair,
                             lines=src.lines, head=options.head,
                             tilt_deg=face_tilt(src, options.mode) if options.head == "cranium" else 0.0)
-    _check_out(out)  # only once the options and the drawing (its box, its hair) are known to be good
     if options.head == "cranium":
         box = ",".join(f"{v / src.scale:.0f}" for v in target.cranium_box)
         log(f"head: the cranium at {box} on the face's chin, tilted {target.tilt_deg:+.0f} deg")
@@ -289,6 +289,8 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
     cands = [Candidate(n, st, target, sizes, options) for n, st in names]
     clock.lap("build")
     config = _plan(cands, target)
+    check_gradient_memory(config)  # before anything compiles (AdamStage checks again, as capacities grow)
+    _check_out(out)  # only once the options, the drawing (its box, its hair) and the memory are known to be good
     clock.lap("plan")
     history: list[dict] = []
     step = 0

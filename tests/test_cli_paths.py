@@ -1,6 +1,6 @@
 """Command-line paths the other tests leave out, each run end to end as a user types it: the
 diffuse and depth layers, the view angles, the motions, fit's --mode lines/--init/--seed and
---resume with more steps, bench --only gl|demo and the examples/ scripts."""
+bench --only gl|demo; and what the examples/ scripts import."""
 
 import json
 import subprocess
@@ -93,24 +93,19 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.slow
-def test_fit_line_art_from_a_style_with_a_seed_then_extend_it(tmp_path):
-    """fit --mode lines --init --seed as typed, then --resume with more --steps: the options
-    reach the fit (its report says so) and the extension continues the same fit."""
+def test_fit_line_art_from_a_style_with_a_seed(tmp_path):
+    """fit --mode lines --init --seed as typed: the options reach the fit (its report says so).
+    (--resume with more --steps: tests/test_faults.py.)"""
     start = tmp_path / "start.json"
     assert main(["templates", "--export", "long", str(start)]) == 0
     out = tmp_path / "fit"
-    args = ["fit", BOB_LINES, "--out", out, "--mode", "lines", "--init", start, "--seed", "7", "--size", "64",
-            "--head-box", "151,145,361,355"]
-    r = _cli(*args, "--steps", "3")
+    r = _cli("fit", BOB_LINES, "--out", out, "--mode", "lines", "--init", start, "--seed", "7", "--size", "64",
+             "--head-box", "151,145,361,355", "--steps", "3")
     assert r.returncode == 0, r.stderr
     report = json.loads((out / "report.json").read_text())
     assert report["template"] == "init" and report["mode"] == "lines" and report["options"]["seed"] == 7
     assert report["options"]["init"] is not None and report["steps"] == 3
-    r = _cli(*args, "--steps", "5", "--resume")
-    assert r.returncode == 0, r.stderr
-    assert "resuming at step 3 of 5 (init, 2 more than it was started with)" in r.stdout + r.stderr
-    extended = json.loads((out / "report.json").read_text())
-    assert extended["steps"] == 5 and extended["loss_history"]["total"][:3] == report["loss_history"]["total"]
+    assert report["hair_iou"] > 0.3  # the long style pulled towards bob's lines, not lost
 
 
 def test_bench_only_gl_reports_the_frame_rates(monkeypatch, capsys):
@@ -159,3 +154,31 @@ def test_bench_only_demo_times_a_default_fit_of_the_bundled_drawing(monkeypatch,
     assert drawing == Path(str(files("diffhair") / "data" / "demo.png")) and had_folder
     assert drawing.read_bytes() == (ROOT / "docs" / "drawings" / "bob.png").read_bytes()
     assert options == FitOptions(head_box=DEMO_HEAD_BOX)
+
+
+@pytest.mark.parametrize("script", sorted(p.name for p in (ROOT / "examples").glob("*.py")))
+def test_the_examples_use_only_what_diffhair_has(script):
+    """The examples/ scripts take minutes each (they fit and render the docs' pictures), so CI
+    does not run them; what makes them rot is the API moving under them. Every name they import
+    from diffhair must exist, and the script must compile."""
+    import ast
+    import importlib
+    import importlib.util
+
+    source = (ROOT / "examples" / script).read_text()
+    tree = ast.parse(source, script)
+    compile(tree, script, "exec")
+    checked = 0
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "diffhair":
+            module = importlib.import_module(node.module)
+            for alias in node.names:
+                assert hasattr(module, alias.name) or importlib.util.find_spec(f"{node.module}.{alias.name}"), \
+                    f"{script}: from {node.module} import {alias.name}"
+                checked += 1
+        elif isinstance(node, ast.Import):
+            for alias in node.names:
+                if alias.name.split(".")[0] == "diffhair":
+                    importlib.import_module(alias.name)
+                    checked += 1
+    assert checked > 0, f"{script} uses nothing of diffhair?"

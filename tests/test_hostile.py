@@ -8,6 +8,7 @@ import re
 import struct
 import subprocess
 import sys
+import time
 import zlib
 from pathlib import Path
 
@@ -596,3 +597,48 @@ def test_a_render_whose_plan_is_past_the_memory_limit_is_refused_in_one_line(tmp
     # The same style at a size the limit allows renders, and the GL backend draws it at 512.
     assert _cli("render", wide, "--out", out, "--backend", "jax", "--size", "96")[0] == 0
     assert _cli("render", wide, "--out", out, "--backend", "gl", "--size", "512")[0] == 0
+
+
+def test_a_fit_whose_step_would_not_fit_in_memory_is_refused_before_it_compiles(tmp_path, monkeypatch):
+    """The fit estimates its step's memory from the plan (fit.optimise.gradient_bytes) and
+    refuses a step over the limit in one line, before compiling it and before making its
+    folder; the line says what size would fit."""
+    from diffhair.fit.optimise import gradient_bytes  # noqa: F401  (the estimate the refusal is about)
+
+    out = tmp_path / "o"
+    monkeypatch.setenv("DIFFHAIR_MAX_GB", "0.004")
+    start = time.perf_counter()
+    code, err = _cli("fit", DRAWINGS / "bob.png", "--out", out, "--template", "bob", "--size", "96", "--steps", "2",
+                     "--head-box", ",".join(map(str, BOB_BOX)))
+    _one_line_exit_2(code, err, "over the 0.0 GiB limit (DIFFHAIR_MAX_GB); give a smaller --size (about")
+    assert not out.exists() and time.perf_counter() - start < 120
+
+
+@pytest.mark.slow
+def test_the_gradient_memory_estimate_bounds_what_xla_allocates(tmp_path, monkeypatch):
+    """gradient_bytes against XLA's own memory analysis of the compiled step (its temporary
+    buffers and arguments), at two plans: the estimate is an upper bound, and not a loose one."""
+    import diffhair.fit.optimise as optimise
+    from diffhair.fit import FitInterrupted, FitOptions, fit
+
+    measured = []
+    real = optimise._step_fn
+
+    def measuring(config):
+        step, adam = real(config)
+
+        def first_call(*args):
+            m = step.lower(*args).compile().memory_analysis()
+            measured.append((optimise.gradient_bytes(config), m.temp_size_in_bytes + m.argument_size_in_bytes))
+            raise KeyboardInterrupt  # measured: stop the fit
+
+        return first_call, adam
+
+    monkeypatch.setattr(optimise, "_step_fn", measuring)
+    for size in (64, 128):
+        with pytest.raises(FitInterrupted):
+            fit(DRAWINGS / "bob.png", tmp_path / str(size), FitOptions(head_box=BOB_BOX, template="bob", steps=2,
+                                                                      size=size), progress=False, log=lambda *_: None)
+    assert len(measured) == 2
+    for estimate, xla in measured:
+        assert xla <= estimate <= 1.5 * xla, (estimate, xla)

@@ -249,11 +249,15 @@ BYTES_PER_ROW_SLOT = 18
 MAX_BYTES = 4 << 30
 
 
+def pixel_slots(config: RenderConfig) -> int:
+    """The pixel slots of a plan's rows: each (splat, tile) pair holds one for each tile pixel."""
+    return (config.max_rows * config.chunk + config.strip_max_rows * config.strip_chunk) * TILE * TILE
+
+
 def estimated_bytes(config: RenderConfig) -> int:
     """Memory one render of these static sizes needs beyond the JAX runtime, about: the rows'
     pixel slots (splats x tile pixels) and the full-size images."""
-    slots = (config.max_rows * config.chunk + config.strip_max_rows * config.strip_chunk) * TILE * TILE
-    return int(BYTES_PER_ROW_SLOT * slots + BYTES_PER_PIXEL * config.width * config.height)
+    return int(BYTES_PER_ROW_SLOT * pixel_slots(config) + BYTES_PER_PIXEL * config.width * config.height)
 
 
 def memory_limit() -> int:
