@@ -136,7 +136,7 @@ def extended(step: int, planned: int) -> Schedule:
 #: planned (splat, tile) rows, and for each pixel of the working image (the target's maps and the
 #: pyramid). Fitted to XLA's own memory analysis of the compiled step (temporary buffers plus
 #: arguments) on bob at working sizes 128 to 2,048 and with strands 3 and 6 times wider: the
-#: estimate is 1 % to 30 % over it, and at 64 px 12 % (docs/limits.md).
+#: estimate is 5 % to 31 % over it (docs/limits.md).
 GRADIENT_BYTES_PER_SLOT = 20
 GRADIENT_BYTES_PER_PIXEL = 620
 GRADIENT_BYTES_BASE = 8 << 20  # the parameters, Adam's state and the fixed-size buffers

@@ -30,6 +30,9 @@ def test_a_stop_swallowed_in_a_gc_callback_is_raised_at_the_next_check(capsys):
 
 
 def test_a_second_signal_during_the_stop_changes_nothing():
+    # What the caller had (Python's default_int_handler, or SIG_IGN in an xdist worker started
+    # after another crashed) must come back.
+    before = signal.getsignal(signal.SIGINT)
     with stop.stop_on_signals():
         with pytest.raises(KeyboardInterrupt):
             os.kill(os.getpid(), signal.SIGINT)
@@ -40,7 +43,7 @@ def test_a_second_signal_during_the_stop_changes_nothing():
         os.kill(os.getpid(), signal.SIGINT)
         with pytest.raises(KeyboardInterrupt):  # the stop is still asked for
             stop.check()
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # a library's caller's again
+    assert signal.getsignal(signal.SIGINT) is before  # a library's caller's again
 
 
 def test_the_command_line_ignores_signals_after_it_was_stopped():
