@@ -617,7 +617,8 @@ def test_a_fit_whose_step_would_not_fit_in_memory_is_refused_before_it_compiles(
 @pytest.mark.slow
 def test_the_gradient_memory_estimate_bounds_what_xla_allocates(tmp_path, monkeypatch):
     """gradient_bytes against XLA's own memory analysis of the compiled step (its temporary
-    buffers and arguments), at two plans: the estimate is an upper bound, and not a loose one."""
+    buffers and arguments), at two plans: the estimate is an upper bound, and not a loose one
+    (docs/limits.md has the figures at 128 to 2,048 and with wide strands)."""
     import diffhair.fit.optimise as optimise
     from diffhair.fit import FitInterrupted, FitOptions, fit
 
@@ -635,7 +636,7 @@ def test_the_gradient_memory_estimate_bounds_what_xla_allocates(tmp_path, monkey
         return first_call, adam
 
     monkeypatch.setattr(optimise, "_step_fn", measuring)
-    for size in (64, 128):
+    for size in (64, 96):  # the plans of tests/test_faults.py's fits: their compiles are in the shared cache
         with pytest.raises(FitInterrupted):
             fit(DRAWINGS / "bob.png", tmp_path / str(size), FitOptions(head_box=BOB_BOX, template="bob", steps=2,
                                                                       size=size), progress=False, log=lambda *_: None)
