@@ -34,8 +34,8 @@ from hypothesis import strategies as st
 ROOT = Path(__file__).resolve().parents[1]
 DRAWINGS = ROOT / "docs" / "drawings"
 BOX = "151,145,361,355"
-sys.path.insert(0, str(ROOT))
-from fit.report import FINAL_OUTPUTS  # noqa: E402
+sys.path.insert(0, str(ROOT))  # for tests.test_properties
+from diffhair.fit.report import FINAL_OUTPUTS  # noqa: E402
 
 CHECKPOINT = "checkpoint.npz"
 
