@@ -15,6 +15,11 @@ os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(16 << 30))
 # runs the tests start compile the same way.
 if "xla_cpu_parallel_codegen_split_count" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_parallel_codegen_split_count=1").strip()
+# And with the emitters the command line uses (diffhair.runtime), so in-process tests compile
+# the programs users run, and share the compile cache with the CLI runs.
+from diffhair.runtime import use_quick_cpu_codegen  # noqa: E402
+
+use_quick_cpu_codegen()
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
@@ -32,8 +37,9 @@ settings.register_profile("repeatable", derandomize=True, database=None, print_b
 settings.register_profile("explore", derandomize=False, database=None, print_blob=True)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "repeatable"))
 
-jax.config.update("jax_compilation_cache_dir", os.environ["DIFFHAIR_CACHE"])
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+from diffhair.runtime import use_compile_cache  # noqa: E402
+
+use_compile_cache()  # in DIFFHAIR_CACHE, as above
 
 
 @pytest.fixture(scope="session")

@@ -1,6 +1,6 @@
 """Command-line paths the other tests leave out, each run end to end as a user types it: the
 diffuse and depth layers, the view angles, the motions, fit's --mode lines/--init/--seed and
-bench --only gl|demo; and what the examples/ scripts import."""
+bench --only gl|demo; and what the examples/ scripts import (tests/test_examples.py runs them)."""
 
 import json
 import subprocess
@@ -158,9 +158,9 @@ def test_bench_only_demo_times_a_default_fit_of_the_bundled_drawing(monkeypatch,
 
 @pytest.mark.parametrize("script", sorted(p.name for p in (ROOT / "examples").glob("*.py")))
 def test_the_examples_use_only_what_diffhair_has(script):
-    """The examples/ scripts take minutes each (they fit and render the docs' pictures), so CI
-    does not run them; what makes them rot is the API moving under them. Every name they import
-    from diffhair must exist, and the script must compile."""
+    """What makes the examples/ scripts rot is the API moving under them, and the ones that make
+    the docs' pictures run only under ``pytest -m examples`` (tests/test_examples.py): every name
+    they import from diffhair must exist, and every script must compile."""
     import ast
     import importlib
     import importlib.util
@@ -182,3 +182,4 @@ def test_the_examples_use_only_what_diffhair_has(script):
                     importlib.import_module(alias.name)
                     checked += 1
     assert checked > 0, f"{script} uses nothing of diffhair?"
+

@@ -26,7 +26,8 @@ from diffhair.spline import dense_curve
 from diffhair.style import load_style
 from diffhair.templates import TEMPLATES, template
 
-DRAWINGS = Path(__file__).resolve().parents[1] / "docs" / "drawings"
+ROOT = Path(__file__).resolve().parents[1]
+DRAWINGS = ROOT / "docs" / "drawings"
 #: Head boxes of the example drawings (from their SVG sources) and their files.
 EXAMPLES = {"bob": ("bob.png", (151, 145, 361, 355)), "long": ("long.png", (161, 120, 351, 310)),
             "swept": ("swept.jpg", (150, 140, 330, 320))}
@@ -277,19 +278,45 @@ def test_the_shading_search_puts_a_moved_highlight_back():
 
 @pytest.fixture(scope="module")
 def fitted_examples(tmp_path_factory):
-    """The three example drawings fitted end to end by the command line with default settings
-    and only the head box given (bob through ``diffhair demo``, whose drawing it is)."""
-    out = {}
+    """The three example drawings fitted end to end with default settings and only the head box
+    given: bob through ``diffhair demo`` (whose drawing it is), long through ``diffhair fit`` and
+    swept through the library, by ``examples/fit_drawing.py`` (whose drawing it is)."""
+    root = tmp_path_factory.mktemp("fits")
     for name, (file, box) in EXAMPLES.items():
-        d = tmp_path_factory.mktemp(name)
+        d = root / name
         if name == "bob":
-            cmd = ["demo", "--out", str(d)]
+            cmd = ["-m", "diffhair.cli", "demo", "--out", d]
+        elif name == "long":
+            cmd = ["-m", "diffhair.cli", "fit", DRAWINGS / file, "--out", d, "--head-box", ",".join(map(str, box))]
         else:
-            cmd = ["fit", str(DRAWINGS / file), "--out", str(d), "--head-box", ",".join(map(str, box))]
-        r = subprocess.run([sys.executable, "-m", "diffhair.cli", *cmd], capture_output=True, text=True)
+            cmd = [ROOT / "examples" / "fit_drawing.py", "--out", d]
+        r = subprocess.run([sys.executable, *map(str, cmd)], capture_output=True, text=True)
         assert r.returncode == 0, r.stderr
-        out[name] = d
-    return out
+        if name == "swept":
+            said = r.stdout.splitlines()
+            assert any(line.startswith("template ") and "hair IoU" in line for line in said[-2:]), r.stdout
+    return {name: root / name for name in EXAMPLES}
+
+
+@pytest.mark.slow
+def test_the_fit_pictures_example_makes_its_sheets_from_fits(fitted_examples, tmp_path):
+    """``examples/make_fit_pictures.py --fits``: the docs' pictures and scores, made from the
+    example fits (the example without ``--fits`` fits them first, with the same defaults)."""
+    root = fitted_examples["bob"].parent
+    r = subprocess.run([sys.executable, str(ROOT / "examples" / "make_fit_pictures.py"), "--fits", str(root),
+                        "--out", str(tmp_path)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert sorted(summary) == sorted(EXAMPLES)
+    for name in EXAMPLES:
+        assert summary[name]["gt_hair_iou"] >= 0.92, summary[name]  # as the fits' own test asks
+        assert summary[name]["template"] == json.loads((root / name / "report.json").read_text())["template"]
+        with Image.open(tmp_path / f"{name}.turn.png") as im:
+            turn = np.asarray(im)
+        assert turn.shape[:2] == (256, 768)
+        for third in np.split(turn[..., :3].astype(float), 3, axis=1):  # hair in every view
+            assert (third.min(axis=-1) < 200).mean() > 0.1
+        assert (tmp_path / f"{name}.compare.png").read_bytes() == (root / name / "compare.png").read_bytes()
 
 
 @pytest.mark.slow

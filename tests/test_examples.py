@@ -1,0 +1,93 @@
+"""The examples/ scripts run, each as a user runs it (in a subprocess, at small sizes where they
+take one). The batch fit runs in CI; the scripts that make the docs' pictures take minutes
+together and run under ``pytest -m examples`` (tests/test_cli_paths.py checks in CI that what
+they import exists, and tests/test_fit.py runs examples/fit_drawing.py and, on its fits,
+examples/make_fit_pictures.py)."""
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from diffhair.templates import TEMPLATES
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _example(script: str, *args) -> str:
+    r = subprocess.run([sys.executable, str(ROOT / "examples" / script), *map(str, args)], capture_output=True,
+                       text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return r.stdout
+
+
+def _size(path: Path) -> tuple[int, int]:
+    with Image.open(path) as im:
+        return im.size
+
+
+@pytest.mark.slow
+def test_the_batch_example_fits_every_drawing_of_a_folder(tmp_path):
+    """``examples/fit_batch.py``: one line per drawing, the masks and line art of a folder left
+    out, a folder of outputs per drawing. The options are those of tests/test_faults.py's
+    bit-for-bit fit (bob at 64 px), whose compiled steps are then in the shared cache."""
+    folder = tmp_path / "drawings"
+    folder.mkdir()
+    for name in ("bob.png", "bob.hair.png", "bob.lines.png"):
+        (folder / name).write_bytes((ROOT / "docs" / "drawings" / name).read_bytes())
+    (folder / "notes.txt").write_text("not a drawing")
+    said = _example("fit_batch.py", folder, "--out", tmp_path / "out", "--template", "bob", "--steps", "4",
+                    "--size", "64")
+    lines = said.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("bob.png: bob, hair IoU "), said
+    assert float(lines[0].split("hair IoU ")[1].split(",")[0]) > 0.5
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["bob"]
+    report = json.loads((tmp_path / "out" / "bob" / "report.json").read_text())
+    assert report["steps"] == 4 and report["template"] == "bob"
+
+
+@pytest.mark.examples
+def test_the_template_pictures_example(tmp_path):
+    said = _example("render_templates.py", "--size", "96", "--out", tmp_path)
+    assert said.split() == [w for name in TEMPLATES for w in ("rendered", name)]
+    for name in TEMPLATES:
+        assert _size(tmp_path / f"template_{name}.png") == (4 * 96, 96)  # front, turned, ink, highlight
+    assert _size(tmp_path / "templates.png") == (4 * 96, 96 * len(TEMPLATES))
+
+
+@pytest.mark.examples
+def test_the_shading_example_moves_the_highlight_towards_the_target():
+    said = _example("tune_highlight.py")
+    cost = re.search(r"shading cost ([0-9.]+) -> ([0-9.]+)", said)
+    overlap = re.search(r"highlight IoU with the target: ([0-9.]+) -> ([0-9.]+)", said)
+    assert cost and overlap, said
+    assert float(cost[2]) < float(cost[1]) and float(overlap[2]) > float(overlap[1]), said
+
+
+@pytest.mark.examples
+def test_the_realtime_pictures_example(tmp_path):
+    _example("make_gl_pictures.py", "--out", tmp_path, "--size", "128", "--frames", "4")
+    parity = json.loads((tmp_path / "parity.json").read_text())
+    assert parity["size"] == 128 and sorted(parity["templates"]) == sorted(TEMPLATES)
+    for name, score in parity["templates"].items():
+        assert score["hair_iou"] >= 0.9, (name, score)  # the two backends draw the same hair
+    assert _size(tmp_path / "parity.png") == (3 * 128, 128 * len(TEMPLATES))
+    for gif in ("long-sway.gif", "spiky-wind.gif"):
+        with Image.open(tmp_path / gif) as im:
+            assert im.n_frames == 4 and im.size == (256, 256)
+
+
+@pytest.mark.examples
+def test_the_look_sheets_example(tmp_path):
+    _example("make_look_pictures.py", "--out", tmp_path)
+    for scene in ("beads", "balloons", "tones", "boundaries", "lone_marks", "radial"):
+        with Image.open(tmp_path / f"{scene}.png") as im:
+            sheet = np.asarray(im)
+        assert (sheet[..., :3].min(axis=-1) < 200).mean() > 0.02, scene  # the GL and JAX cells drawn
+    sweep = json.loads((tmp_path / "threshold.json").read_text())["after"]
+    assert sweep["max |grad - fd|"] < 0.1 * sweep["max |fd|"], sweep  # the highlight's gradient is right
