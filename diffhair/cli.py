@@ -176,9 +176,6 @@ def _run(args) -> int:
     from . import stop
 
     try:
-        from .runtime import use_quick_cpu_codegen
-
-        use_quick_cpu_codegen()  # before JAX starts its backend, which reads XLA's flags
         import jax  # noqa: F401  (the slowest imports, first: a stop meanwhile waits for them, diffhair.stop)
         import numpy  # noqa: F401
 

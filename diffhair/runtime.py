@@ -2,9 +2,6 @@
 program using diffhair as a library may call them itself.
 
 * :func:`use_compile_cache`: keep compiled XLA programs on disk between runs.
-* :func:`use_quick_cpu_codegen`: XLA's CPU compiler emits fused loops through its MLIR fusion
-  emitters by default; its older elemental emitters compile the renderer's programs about 1.3
-  to 1.4 times faster, and the programs run about as fast (docs/performance.md).
 * :func:`keep_freed_memory`: XLA's CPU runtime allocates its temporary buffers afresh on every
   call of a compiled function. glibc serves the large ones (a renderer's tile rows are several
   MB each) with fresh ``mmap`` pages and gives them back on free, so every call pays the kernel
@@ -36,18 +33,6 @@ def keep_freed_memory() -> bool:
         return False
     return all(mallopt(param, value) == 1 for param, value in
                ((_M_MMAP_THRESHOLD, 1 << 30), (_M_TRIM_THRESHOLD, 2**31 - 1), (_M_TOP_PAD, 64 << 20)))
-
-
-#: The XLA flag :func:`use_quick_cpu_codegen` sets.
-QUICK_CPU_CODEGEN = "--xla_cpu_use_fusion_emitters=false"
-
-
-def use_quick_cpu_codegen() -> None:
-    """Compile with XLA's elemental CPU emitters. XLA reads its flags when JAX first starts a
-    backend, so call this before any computation; a choice already in XLA_FLAGS is kept."""
-    flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_cpu_use_fusion_emitters" not in flags:
-        os.environ["XLA_FLAGS"] = f"{flags} {QUICK_CPU_CODEGEN}".strip()
 
 
 def use_compile_cache() -> None:

@@ -15,11 +15,6 @@ os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(16 << 30))
 # runs the tests start compile the same way.
 if "xla_cpu_parallel_codegen_split_count" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_parallel_codegen_split_count=1").strip()
-# And with the emitters the command line uses (diffhair.runtime), so in-process tests compile
-# the programs users run, and share the compile cache with the CLI runs.
-from diffhair.runtime import use_quick_cpu_codegen  # noqa: E402
-
-use_quick_cpu_codegen()
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
