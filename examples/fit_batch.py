@@ -20,7 +20,8 @@ BOXES = {"bob": (151, 145, 361, 355), "long": (161, 120, 351, 310), "swept": (15
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("folder", nargs="?", type=Path, default=ROOT / "docs" / "drawings")
 parser.add_argument("--out", type=Path, default=ROOT / "out" / "batch")
-parser.add_argument("--template", default=FitOptions.template, help="start every fit from this template (default: the one that fits best)")
+parser.add_argument("--template", default=FitOptions.template,
+                    help="start every fit from this template (default: the one that fits best)")
 parser.add_argument("--steps", type=int, default=FitOptions.steps)
 parser.add_argument("--size", type=int, default=FitOptions.size, help="working size, px")
 args = parser.parse_args()

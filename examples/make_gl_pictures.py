@@ -20,6 +20,7 @@ from diffhair.io import save_png
 from diffhair.render import Renderer, Sharpness
 from diffhair.templates import TEMPLATES
 
+
 def over_white(rgba: np.ndarray) -> np.ndarray:
     a = rgba[..., 3:]
     return rgba[..., :3] * a + (1.0 - a)
@@ -51,8 +52,8 @@ def main() -> None:
     save_png(args.out / "parity.png", np.concatenate(rows, axis=0))
     (args.out / "parity.json").write_text(json.dumps({"size": size, "yaw_deg": 15.0, "templates": scores}, indent=2))
     for motion, name in (("sway", "long"), ("wind", "spiky")):
-        info = render_animation(template(name), args.out / f"{name}-{motion}.gif", frames=args.frames, motion_name=motion,
-                                size=(256, 256))
+        info = render_animation(template(name), args.out / f"{name}-{motion}.gif", frames=args.frames,
+                                motion_name=motion, size=(256, 256))
         print(motion, info)
 
 

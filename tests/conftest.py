@@ -20,7 +20,7 @@ import jax  # noqa: E402
 import pytest  # noqa: E402
 
 from diffhair import build, template  # noqa: E402
-from diffhair.runtime import keep_freed_memory  # noqa: E402
+from diffhair.runtime import keep_freed_memory, use_compile_cache  # noqa: E402
 
 keep_freed_memory()  # as the command line does: the session's fits and renders run as users' do
 
@@ -31,8 +31,6 @@ from hypothesis import settings  # noqa: E402
 settings.register_profile("repeatable", derandomize=True, database=None, print_blob=True)
 settings.register_profile("explore", derandomize=False, database=None, print_blob=True)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "repeatable"))
-
-from diffhair.runtime import use_compile_cache  # noqa: E402
 
 use_compile_cache()  # in DIFFHAIR_CACHE, as above
 
