@@ -107,7 +107,7 @@ def test_layers_are_well_formed_and_degenerate_strands_render(long_model):
         out = render_layers(layout, renderer.config, h, shading, camera, Sharpness.soft(), order)
         return jnp.sum(out.composite) + jnp.sum(out.outline) + jnp.sum(out.highlight)
 
-    grads = jax.grad(loss)(hair)
+    grads = jax.jit(jax.grad(loss))(hair)  # one program: eager autodiff would compile every op alone
     assert np.all(np.isfinite(np.asarray(grads.points))) and np.all(np.isfinite(np.asarray(grads.widths)))
 
 
