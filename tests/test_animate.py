@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from diffhair import build, particles, template
+from diffhair import build, template
+from diffhair.model import particles_jit
 from diffhair.animate import render_animation, simulate
 from diffhair.cli import main
 from diffhair.physics import MOTIONS
@@ -17,7 +18,7 @@ FRAMES = 24
 def test_springs_keep_length_and_particles_stay_outside_the_head(motion):
     style = template("long")
     layout, hair, _ = build(style)
-    rest = np.asarray(particles(layout, hair).position)
+    rest = np.asarray(particles_jit(layout, hair).position)
     not_root = np.ones(layout.n_particles, bool)
     not_root[layout.first[layout.size > 0]] = False
     moved = 0.0

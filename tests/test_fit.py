@@ -20,7 +20,7 @@ from diffhair.fit.metrics import chamfer, iou, silhouette_chamfer
 from diffhair.fit.optimise import TERMS, AdamStage, schedule
 from diffhair.fit.run import Candidate, _plan, _standard_sizes
 from diffhair.io import save_png
-from diffhair.model import HairParams, build, particles
+from diffhair.model import HairParams, build, particles_jit
 from diffhair.render import Renderer, Sharpness
 from diffhair.spline import dense_curve
 from diffhair.style import load_style
@@ -133,8 +133,8 @@ def _perturbed(style, seed=1):
 
 
 def _screen_error(layout, hair_a, hair_b, camera) -> float:
-    uv_a, _ = camera.project(particles(layout, hair_a).position)
-    uv_b, _ = camera.project(particles(layout, hair_b).position)
+    uv_a, _ = camera.project(particles_jit(layout, hair_a).position)
+    uv_b, _ = camera.project(particles_jit(layout, hair_b).position)
     return float(jnp.median(jnp.linalg.norm(uv_a - uv_b, axis=-1)))
 
 

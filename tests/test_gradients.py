@@ -79,12 +79,12 @@ def test_a_sample_enters_its_highlight_group_smoothly():
     term, the sample joins its group with weight 0 and slope 0, so the highlight changes
     continuously (with a hard gate it jumped: the sample entered at half weight), and the
     threshold, shininess and weight pass finite differences where a sample is half in."""
-    from diffhair.model import particles
+    from diffhair.model import particles_jit
     from diffhair.render.shade import specular_term
 
     with enable_x64():
         layout, hair, shading, camera, sharp, renderer, order = _scene()
-        parts = particles(layout, hair)
+        parts = particles_jit(layout, hair)
         idx = layout.spec_index
         spec = np.asarray(specular_term(parts.normal[idx], parts.tangent[idx], shading.light_direction,
                                         ks=shading.ks, weight=shading.weight, shininess=shading.shininess))

@@ -1,9 +1,13 @@
 """The specular pipeline on a crafted three-strand scene: groups, merge, links, strips."""
 
+import functools
+
+import jax
 import numpy as np
 from skimage.measure import label
 
-from diffhair import Style, build, head_camera, particles
+from diffhair import Style, build, head_camera
+from diffhair.model import particles
 from diffhair.render import Renderer, Sharpness
 from diffhair.render.highlight import link_groups, specular_groups
 from diffhair.style import Shading, Specular, Strand
@@ -24,12 +28,16 @@ def three_strands(**spec) -> Style:
                  shading=Shading(light_direction=(0.0, 0.35, 1.0), specular=Specular(**sp)))
 
 
+@functools.partial(jax.jit, static_argnums=3)
+def _groups_and_links(layout, hair, shading, max_groups):
+    # One program: run op by op, the stages compiled each of their operations alone (minutes).
+    groups = specular_groups(layout, particles(layout, hair), shading, Sharpness.hard().specular, max_groups)
+    return groups, link_groups(layout, groups, shading.link_distance)
+
+
 def _structure(style):
     layout, hair, shading = build(style)
-    parts = particles(layout, hair)
-    groups = specular_groups(layout, parts, shading, Sharpness.hard().specular, 16)
-    links = link_groups(layout, groups, shading.link_distance)
-    return layout, groups, links
+    return (layout, *_groups_and_links(layout, hair, shading, 16))
 
 
 def test_one_group_per_strand_linked_into_one_strip():

@@ -259,14 +259,14 @@ def test_a_style_dictionary_is_checked_like_a_file():
 
 def test_partly_coincident_points_are_accepted_and_render_without_nan():
     from diffhair.gl import GLRenderer
-    from diffhair.model import build, particles
+    from diffhair.model import build, particles_jit
 
     d = _style_dict()
     pts = d["strands"][0]["points"]
     d["strands"][0]["points"] = [pts[0], pts[0], pts[1], pts[1], pts[2]]  # repeated control points
     style = style_from_dict(d)
     layout, hair, shading = build(style)
-    parts = particles(layout, hair)
+    parts = particles_jit(layout, hair)
     for field in ("position", "tangent", "normal", "width"):
         assert np.isfinite(np.asarray(getattr(parts, field))).all(), field
     from diffhair.camera import head_camera

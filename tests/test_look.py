@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from diffhair import Style, build, head_camera, particles, template
+from diffhair import Style, build, head_camera, template
+from diffhair.model import particles_jit
 from diffhair.constants import ID_STEP
 from diffhair.fit.metrics import bead_count, curve_bend
 from diffhair.gl import GLRenderer, headless_context
@@ -186,7 +187,7 @@ def test_radial_strands_have_stable_normals():
     strands = [Strand(d[None] * np.linspace(1.0, 1.8, 5)[:, None], 0.2, 1) for d in directions]
     style = Style("spikes", strands, particles=120)
     layout, hair, _ = build(style)
-    parts = particles(layout, hair)
+    parts = particles_jit(layout, hair)
     normal, strand = np.asarray(parts.normal), np.asarray(layout.strand)
     same = strand[1:] == strand[:-1]
     cos = np.sum(normal[1:] * normal[:-1], axis=1)[same]
@@ -215,7 +216,7 @@ def test_spiky_tones_are_stable_along_radial_spikes():
     particle to particle along each spike (it flipped from one particle to the next)."""
     style = radial_spikes(template("spiky"))
     layout, hair, shading = build(style)
-    parts = particles(layout, hair)
+    parts = particles_jit(layout, hair)
     ndotl = np.asarray(parts.normal @ shading.light_direction)
     strand = np.asarray(layout.strand)
     same = (strand[2:] == strand[1:-1]) & (strand[1:-1] == strand[:-2])

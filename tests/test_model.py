@@ -2,7 +2,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from diffhair import build, particles
+from diffhair import build
+from diffhair.model import particles_jit
 from diffhair.model import TIP_WIDTH, allocate_particles, find_neighbours, simplex_vertices, strand_normals, width_profile
 from diffhair.spline import SAMPLES_PER_SEGMENT, dense_curve
 from diffhair.style import Strand, Style
@@ -38,7 +39,7 @@ def test_normal_fallback_when_tangent_parallel_to_outward():
 @pytest.mark.parametrize("name", list(TEMPLATES))
 def test_template_normals_point_away_from_head(name):
     layout, hair, _ = build(template(name))
-    p = particles(layout, hair)
+    p = particles_jit(layout, hair)
     outward = np.asarray(p.position) - layout.head_center
     dots = np.sum(np.asarray(p.normal) * outward, axis=1)
     assert np.all(dots > 0)
@@ -63,7 +64,7 @@ def test_particles_uniform_in_arc_length():
     pts = np.array([[0.0, 1.0, 1.2], [0.5, 0.6, 1.4], [0.6, 0.0, 1.3], [0.2, -0.6, 1.2], [0.0, -1.0, 1.1]])
     style = Style("one", [Strand(pts, 0.3, 1)], particles=60)
     layout, hair, _ = build(style)
-    parts = particles(layout, hair)
+    parts = particles_jit(layout, hair)
     pos = np.asarray(parts.position)
     steps = np.linalg.norm(np.diff(pos, axis=0), axis=1)
     f = np.asarray(width_profile(parts.t, 0.2))
@@ -84,7 +85,7 @@ def test_coincident_control_points_give_no_nan():
     p = np.repeat([[0.2, 0.9, 1.1]], 4, axis=0)
     style = Style("degenerate", [Strand(p, 0.3, 1), Strand(straight_strand(0.4, 1.2), 0.3, 1)], particles=40)
     layout, hair, _ = build(style)
-    parts = particles(layout, hair)
+    parts = particles_jit(layout, hair)
     for leaf in parts:
         assert np.all(np.isfinite(np.asarray(leaf)))
 

@@ -1,6 +1,7 @@
 import numpy as np
 
-from diffhair import build, particles
+from diffhair import build
+from diffhair.model import particles_jit
 from diffhair.order import draw_order, monotone_pieces, relative_order, split_count, strands_far_to_near
 from diffhair.style import Strand, Style
 
@@ -54,7 +55,7 @@ def _later_is_nearer(order, pos, radius, eye):
 
 def test_twisted_strand_is_split_and_drawn_far_to_near():
     layout, hair, _ = build(_hairpin_style())
-    pos = np.asarray(particles(layout, hair).position)
+    pos = np.asarray(particles_jit(layout, hair).position)
     eye = np.array([0.0, 0.0, 8.0])
     assert split_count(layout, pos, eye) == 1
     order = draw_order(layout, pos, eye)
@@ -87,7 +88,7 @@ def test_vectorised_order_matches_the_strand_by_strand_loop():
     twisted_views = 0
     for name in list(TEMPLATES) + ["hairpin"]:
         layout, hair, _ = build(template(name) if name != "hairpin" else _hairpin_style())
-        pos = np.asarray(particles(layout, hair).position, np.float64)
+        pos = np.asarray(particles_jit(layout, hair).position, np.float64)
         for yaw in range(-180, 180, 30):
             for pitch in (-35, 0, 35):
                 eye = np.asarray(head_camera(64, 64, yaw_deg=yaw, pitch_deg=pitch).eye, np.float64)

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from diffhair.camera import head_camera
 from diffhair.errors import StyleError
-from diffhair.model import build, pad_model, particles
+from diffhair.model import build, pad_model, particles_jit
 from diffhair.style import load_style, save_style, style_from_dict, style_to_dict
 from diffhair.templates import template
 
@@ -188,7 +188,7 @@ def test_accepted_styles_render_without_nan_and_round_trip(tmp_path_factory, jax
     assert style_to_dict(load_style(path)) == style_to_dict(style)  # save-load is the identity, bit for bit
 
     layout, hair, shading = build(style)
-    parts = particles(layout, hair)
+    parts = particles_jit(layout, hair)
     for field in ("position", "tangent", "normal", "width"):
         assert np.isfinite(np.asarray(getattr(parts, field))).all(), field
     camera = head_camera(SIZE, SIZE, head_center=style.head_center, head_radius=style.head_radius, yaw_deg=20.0)

@@ -2,13 +2,15 @@
 random-cotangent VJP, on a real template at 64 x 64 with tiles filled to capacity."""
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from diffhair import head_camera, particles
+from diffhair import head_camera
+from diffhair.model import particles_jit
 from diffhair.model import segment_ends
 from diffhair.render import Renderer, Sharpness
 from diffhair.constants import EXTRAPOLATE
@@ -27,9 +29,9 @@ def scene(long_model):
     sharp = Sharpness.soft()
     renderer = Renderer(layout, SIZE, SIZE)
     order = renderer.order(hair, camera)
-    parts = particles(layout, hair)
-    items, lo, hi = project_segments(parts, segment_ends(layout), camera, sharp.aa_px)
-    body_cov, body_depth, _ = Body.maps(camera, layout.head_center, layout.head_radius, sharp.aa_px)
+    parts = particles_jit(layout, hair)
+    items, lo, hi = jax.jit(project_segments)(parts, segment_ends(layout), camera, sharp.aa_px)
+    body_cov, body_depth, _ = jax.jit(Body.maps)(camera, layout.head_center, layout.head_radius, sharp.aa_px)
     rng = np.random.default_rng(0)
     feats = jnp.asarray(rng.uniform(size=(layout.n_particles, 3)), jnp.float32)
     slopes = jnp.asarray(rng.normal(scale=0.2, size=(layout.n_particles, 1)), jnp.float32)
@@ -37,14 +39,33 @@ def scene(long_model):
                 body_cov=body_cov, body_depth=body_depth, feats=feats, slopes=slopes)
 
 
+# The pieces under test, each compiled as one program (run op by op, every operation compiled
+# alone: minutes where these take seconds).
+_bin = jax.jit(bin_to_tiles, static_argnames=("grid", "chunk", "max_rows", "max_tiles", "max_chunks", "span"))
+
+
+@functools.partial(jax.jit, static_argnames=("grid", "grad_maps"))
+def _splat(items, feats, slopes, bins, body_depth, body_cov, sharp, grid, grad_maps=()):
+    return splat(capsule_alpha, items, feats, bins, grid, {"zbody": body_depth, "body": body_cov},
+                 {"aa": sharp.aa_px, "zsoft": sharp.occlusion, "opacity": sharp.opacity}, slopes=slopes,
+                 grad_maps=grad_maps)
+
+
+@jax.jit
+def _reference(items, feats, slopes, order, body_depth, body_cov, sharp):
+    return reference_composite(*(items[k] for k in ("x", "y", "dx", "dy", "r", "dr", "z")), sharp.opacity, feats,
+                               slopes, order, SIZE, SIZE, body_depth, body_cov, sharp.aa_px, sharp.occlusion,
+                               EXTRAPOLATE)
+
+
 def _exact_bins(s, chunk):
     """Bins sized exactly to this view: the fullest tile uses every chunk, every row is used."""
     grid = TileGrid(SIZE, SIZE)
     ftb = jnp.asarray(s["order"][::-1], jnp.int32)
-    roomy = bin_to_tiles(s["lo"], s["hi"], ftb, grid, chunk=chunk, max_rows=1, max_tiles=grid.n_tiles,
+    roomy = _bin(s["lo"], s["hi"], ftb, grid, chunk=chunk, max_rows=1, max_tiles=grid.n_tiles,
                          max_chunks=64, span=12)
     max_chunks = -(-int(roomy.max_count) // chunk)
-    bins = bin_to_tiles(s["lo"], s["hi"], ftb, grid, chunk=chunk, max_rows=int(roomy.rows_used),
+    bins = _bin(s["lo"], s["hi"], ftb, grid, chunk=chunk, max_rows=int(roomy.rows_used),
                         max_tiles=int(roomy.active), max_chunks=max_chunks, span=12)
     assert int(bins.dropped_items) == 0 and int(bins.dropped_tiles) == 0 and int(bins.clipped_items) == 0
     full_rows = jnp.sum(bins.row_items >= 0, axis=1)
@@ -53,18 +74,15 @@ def _exact_bins(s, chunk):
     return grid, bins, full_rows
 
 
-def _fast(s, grid, bins, items, feats, slopes):
-    sharp = s["sharp"]
-    images, trans, _ = splat(capsule_alpha, items, feats, bins, grid, {"zbody": s["body_depth"], "body": s["body_cov"]},
-                             {"aa": sharp.aa_px, "zsoft": sharp.occlusion, "opacity": sharp.opacity}, slopes=slopes)
+def _fast(s, grid, bins, items, feats, slopes, grad_maps=()):
+    images, trans, _ = _splat(items, feats, slopes, bins, s["body_depth"], s["body_cov"], s["sharp"], grid=grid,
+                              grad_maps=grad_maps)
     return images, trans
 
 
 def _slow(s, items, feats, slopes):
-    sharp = s["sharp"]
-    color, cover = reference_composite(*(items[k] for k in ("x", "y", "dx", "dy", "r", "dr", "z")), sharp.opacity,
-                                       feats, slopes, jnp.asarray(s["order"]), SIZE, SIZE, s["body_depth"],
-                                       s["body_cov"], sharp.aa_px, sharp.occlusion, EXTRAPOLATE)
+    color, cover = _reference(items, feats, slopes, jnp.asarray(s["order"]), s["body_depth"], s["body_cov"],
+                              s["sharp"])
     return jnp.moveaxis(color, -1, 0), 1.0 - cover
 
 
@@ -102,23 +120,20 @@ def test_vjp_reaches_the_pixel_maps_asked_for(scene):
     """A per-pixel map named in ``grad_maps`` (the strips read the hair's depth so) gets its
     cotangent; the others stay constants."""
     grid, bins, _ = _exact_bins(scene, 8)
-    sharp = scene["sharp"]
     cot_c = jnp.asarray(np.random.default_rng(3).normal(size=(3, SIZE, SIZE)), jnp.float32)
 
     def fast(zbody):
-        images, trans, _ = splat(capsule_alpha, scene["items"], scene["feats"], bins, grid,
-                                 {"zbody": zbody, "body": scene["body_cov"]},
-                                 {"aa": sharp.aa_px, "zsoft": sharp.occlusion, "opacity": sharp.opacity},
-                                 slopes=scene["slopes"], grad_maps=("zbody",))
+        images, trans = _fast(dict(scene, body_depth=zbody), grid, bins, scene["items"], scene["feats"],
+                              scene["slopes"], grad_maps=("zbody",))
         return jnp.sum(images * cot_c) + jnp.sum(trans)
 
     def slow(zbody):
         c, t = _slow(dict(scene, body_depth=zbody), scene["items"], scene["feats"], scene["slopes"])
         return jnp.sum(c * cot_c) + jnp.sum(t)
 
-    want = np.asarray(jax.grad(slow)(scene["body_depth"]))
+    want = np.asarray(jax.jit(jax.grad(slow))(scene["body_depth"]))
     assert np.abs(want).max() > 1e-3  # the head does hide hair here
-    np.testing.assert_allclose(np.asarray(jax.grad(fast)(scene["body_depth"])), want, atol=2e-3 * np.abs(want).max())
+    np.testing.assert_allclose(np.asarray(jax.jit(jax.grad(fast))(scene["body_depth"])), want, atol=2e-3 * np.abs(want).max())
 
 
 def test_hand_written_pullback_matches_autodiff(scene):

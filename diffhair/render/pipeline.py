@@ -278,9 +278,18 @@ def check_memory(config: RenderConfig, what: str = "JAX renderer") -> None:
             f"pairs: strands very wide on screen), over the {limit / 2**30:.1f} GiB limit (DIFFHAIR_MAX_GB); render "
             f"with --backend gl, smaller, or with narrower strands")
 
-# Module-level jits: every Renderer of the same sizes reuses one compile.
+def splat_extents(layout: HairLayout, hair: HairParams, camera: Camera, aa_px) -> Float[Array, "n 2"]:
+    """Every segment splat's screen extent in pixels (negative where it is culled): the span a
+    plan needs."""
+    _, lo, hi = project_segments(particles(layout, hair), jnp.asarray(segment_ends(layout)), camera, aa_px)
+    return hi - lo
+
+
+# Module-level jits: every Renderer of the same sizes reuses one compile (and the host's planning
+# runs compiled too: op by op, each of its operations compiled alone for every model size).
 _render_jit = jax.jit(render_layers, static_argnums=1)
 _probe_jit = jax.jit(probe_sizes, static_argnums=1)
+_extents_jit = jax.jit(splat_extents)
 
 
 class Renderer:
@@ -344,9 +353,7 @@ class Renderer:
         return config
 
     def _span_needed(self, hair, camera, sharp) -> int:
-        parts = self._particles(self.layout, hair)
-        _, lo, hi = project_segments(parts, segment_ends(self.layout), camera, sharp.aa_px)
-        ext = np.asarray(hi - lo)
+        ext = np.asarray(_extents_jit(self.layout, hair, camera, sharp.aa_px))
         ext = ext[np.all(ext > 0, axis=1)]
         grid = TileGrid(self.config.width, self.config.height)
         return min(int(np.ceil(ext.max() / TILE)) + 1, max(grid.nx, grid.ny)) if len(ext) else 2
