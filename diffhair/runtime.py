@@ -2,6 +2,11 @@
 program using diffhair as a library may call them itself.
 
 * :func:`use_compile_cache`: keep compiled XLA programs on disk between runs.
+* :func:`release_compiled_near_map_limit`: every compiled XLA program keeps about three memory
+  mappings of the process for its machine code, for as long as JAX's caches hold it. A process
+  that compiles thousands of programs (the test suite's workers, a long batch of fits) reaches
+  the kernel's limit on mappings (``vm.max_map_count``, 65,530 by default), and XLA then aborts
+  or segfaults in the middle of a compile. Dropping JAX's caches frees them.
 * :func:`keep_freed_memory`: XLA's CPU runtime allocates its temporary buffers afresh on every
   call of a compiled function. glibc serves the large ones (a renderer's tile rows are several
   MB each) with fresh ``mmap`` pages and gives them back on free, so every call pays the kernel
@@ -46,3 +51,33 @@ def use_compile_cache() -> None:
     # Every program, the small ones too: a fit compiles some 250 programs of under a second
     # (operations on arrays outside the compiled steps), 10 to 25 s in all on 2 cores.
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
+
+
+def _mapped_regions() -> int:
+    try:
+        with open("/proc/self/maps", "rb") as f:
+            return sum(1 for _ in f)
+    except OSError:  # not Linux
+        return 0
+
+
+def _map_limit() -> int:
+    try:
+        return int(Path("/proc/sys/vm/max_map_count").read_text())
+    except (OSError, ValueError):
+        return 65530
+
+
+def release_compiled_near_map_limit(share: float = 0.5) -> bool:
+    """Drop JAX's caches of compiled programs (they are compiled, or read from the compile
+    cache, again when next needed) once the process holds more than ``share`` of the kernel's
+    limit on memory mappings; returns whether it did. Cheap enough to call between jobs."""
+    if _mapped_regions() <= share * _map_limit():
+        return False
+    import gc
+
+    import jax
+
+    jax.clear_caches()
+    gc.collect()
+    return True

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from diffhair.errors import DiffhairError
 from diffhair.fit import FitOptions, fit
+from diffhair.runtime import release_compiled_near_map_limit
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Head boxes of the bundled drawings; other drawings use the default framing.
@@ -36,3 +37,4 @@ for path in sorted(args.folder.iterdir()):
         print(f"{path.name}: skipped ({e})")
         continue
     print(f"{path.name}: {r['template']}, hair IoU {r['hair_iou']:.3f}, {r['seconds']:.0f} s")
+    release_compiled_near_map_limit()  # each fit compiles hundreds of programs: see diffhair.runtime

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from diffhair.errors import DiffhairError
+from diffhair.runtime import release_compiled_near_map_limit
 
 from diffhair.templates import TEMPLATES
 
@@ -174,6 +175,7 @@ def run_eval(options: EvalOptions, out: Path, progress: bool | None = None, log=
     for seed in bar:
         row = evaluate_one(seed, out / f"{options.kind}-{seed}", options)
         rows.append(row)
+        release_compiled_near_map_limit()  # a long evaluation compiles thousands of programs
         bar.set_postfix(iou=f"{row['hair_iou']:.3f}", worst=f"{min(r['hair_iou'] for r in rows):.3f}")
     bar.close()
     summary = summarise(rows)

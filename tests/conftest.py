@@ -8,11 +8,10 @@ os.environ.setdefault("DIFFHAIR_CACHE", tempfile.mkdtemp(prefix="diffhair-test-x
 # without it a worker can read an entry another process is still writing, and XLA aborts.
 # Set in the environment, so the CLI runs the tests start lock it too.
 os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(16 << 30))
-# XLA compiles a module in one piece rather than in parallel parts. The test workers, which
-# compile hundreds of programs each, crash inside XLA now and then (compiling, serialising or
-# deserialising for the cache), never a test run alone; this did not stop it on its own (see
-# pytest_handlecrashitem below), the cause is not found. Set in the environment, so the CLI
-# runs the tests start compile the same way.
+# XLA compiles a module in one piece rather than in parallel parts (set in the environment, so
+# the CLI runs the tests start compile the same way). It was set against the workers' crashes
+# inside XLA; their cause was the limit on memory mappings (pytest_runtest_logfinish below), which
+# this does not change, but the suite's figures and fits are measured with it.
 if "xla_cpu_parallel_codegen_split_count" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_parallel_codegen_split_count=1").strip()
 
@@ -20,7 +19,7 @@ import jax  # noqa: E402
 import pytest  # noqa: E402
 
 from diffhair import build, template  # noqa: E402
-from diffhair.runtime import keep_freed_memory, use_compile_cache  # noqa: E402
+from diffhair.runtime import keep_freed_memory, release_compiled_near_map_limit, use_compile_cache  # noqa: E402
 
 keep_freed_memory()  # as the command line does: the session's fits and renders run as users' do
 
@@ -54,11 +53,19 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.xdist_group(f"{item.module.__name__}:{shared[0]}"))
 
 
+def pytest_runtest_logfinish(nodeid, location):
+    """A worker runs a hundred tests and compiles thousands of XLA programs, each holding memory
+    mappings for its machine code: past the kernel's limit (vm.max_map_count) XLA aborted or
+    segfaulted mid-compile, the worker crashes CI saw (diffhair.runtime). Past half the limit
+    the compiled programs are let go; tests that need them again read them from the cache."""
+    release_compiled_near_map_limit()
+
+
 @pytest.hookimpl(optionalhook=True)
 def pytest_handlecrashitem(crashitem, report, sched):
-    """A test whose xdist worker died (XLA crashes now and then in long-lived workers: see
-    XLA_FLAGS above) is run once more, alone, in a fresh process; its result is that run's, and
-    the crash is said in the report either way."""
+    """A test whose xdist worker died (as XLA did at the limit on memory mappings: see
+    pytest_runtest_logfinish) is run once more, alone, in a fresh process; its result is that
+    run's, and the crash is said in the report either way."""
     import subprocess
     import sys
 

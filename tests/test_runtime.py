@@ -36,3 +36,30 @@ def test_large_buffers_freed_and_allocated_again_take_no_new_pages():
     # huge pages, so fewer faults than 4 KB pages would take); kept, the heap's pages serve again.
     assert system > 500, system
     assert kept < system / 20, (kept, system)
+
+
+_MAPS = """
+import jax, jax.numpy as jnp
+from diffhair.runtime import _mapped_regions, release_compiled_near_map_limit
+start = _mapped_regions()
+for i in range(60):  # sixty programs, each keeping mappings for its machine code
+    jax.jit(lambda x, i=i: jnp.sin(x) * i)(jnp.ones(i + 1)).block_until_ready()
+held = _mapped_regions()
+kept = release_compiled_near_map_limit(share=10.0)  # far under the limit: nothing happens
+after_kept = _mapped_regions()
+released = release_compiled_near_map_limit(share=0.0)
+print(start, held, int(kept), after_kept, int(released), _mapped_regions())
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc/self/maps")
+def test_compiled_programs_are_let_go_near_the_limit_on_mappings():
+    """Each compiled program holds memory mappings until JAX's caches drop it; past the share of
+    vm.max_map_count asked for, release_compiled_near_map_limit drops them (the test workers
+    crashed inside XLA at the limit), and under it leaves them."""
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", "DIFFHAIR_CACHE": "off"}
+    out = subprocess.run([sys.executable, "-c", _MAPS], env=env, capture_output=True, text=True, check=True)
+    start, held, kept, after_kept, released, after = map(int, out.stdout.split())
+    assert held - start > 100  # the programs hold mappings
+    assert not kept and after_kept >= held - 5
+    assert released and held - after > 0.6 * (held - start)  # the runtime keeps a few of its own
