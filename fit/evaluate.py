@@ -22,7 +22,6 @@ import numpy as np
 
 from diffhair.errors import DiffhairError
 from diffhair.runtime import release_compiled_near_map_limit
-
 from diffhair.templates import TEMPLATES
 
 from .drawings import generate, save

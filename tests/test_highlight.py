@@ -6,8 +6,7 @@ import jax
 import numpy as np
 from skimage.measure import label
 
-from diffhair import Style, build, head_camera
-from diffhair.model import particles
+from diffhair import Style, build, head_camera, particles
 from diffhair.render import Renderer, Sharpness
 from diffhair.render.highlight import link_groups, specular_groups
 from diffhair.style import Shading, Specular, Strand

@@ -10,8 +10,7 @@ import numpy as np
 import pytest
 
 from diffhair import head_camera
-from diffhair.model import particles_jit
-from diffhair.model import segment_ends
+from diffhair.model import particles_jit, segment_ends
 from diffhair.render import Renderer, Sharpness
 from diffhair.constants import EXTRAPOLATE
 from diffhair.render.splat import Body, capsule_alpha, project_segments
@@ -62,11 +61,11 @@ def _exact_bins(s, chunk):
     """Bins sized exactly to this view: the fullest tile uses every chunk, every row is used."""
     grid = TileGrid(SIZE, SIZE)
     ftb = jnp.asarray(s["order"][::-1], jnp.int32)
-    roomy = _bin(s["lo"], s["hi"], ftb, grid, chunk=chunk, max_rows=1, max_tiles=grid.n_tiles,
-                         max_chunks=64, span=12)
+    roomy = _bin(s["lo"], s["hi"], ftb, grid, chunk=chunk, max_rows=1, max_tiles=grid.n_tiles, max_chunks=64,
+                 span=12)
     max_chunks = -(-int(roomy.max_count) // chunk)
     bins = _bin(s["lo"], s["hi"], ftb, grid, chunk=chunk, max_rows=int(roomy.rows_used),
-                        max_tiles=int(roomy.active), max_chunks=max_chunks, span=12)
+                max_tiles=int(roomy.active), max_chunks=max_chunks, span=12)
     assert int(bins.dropped_items) == 0 and int(bins.dropped_tiles) == 0 and int(bins.clipped_items) == 0
     full_rows = jnp.sum(bins.row_items >= 0, axis=1)
     assert int(jnp.max(jnp.sum(bins.tile_rows >= 0, axis=1))) == max_chunks  # fullest tile at capacity
