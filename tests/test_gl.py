@@ -87,14 +87,15 @@ def test_layers_are_well_formed_and_passes_toggle(ctx):
 @pytest.mark.parametrize("name", ["long", "spiky"])
 def test_fast_paths_draw_exactly_what_the_slow_paths_draw(ctx, name):
     """Skipping the body test where the head cannot hide a particle (and particles it hides
-    wholly), the content rectangle, and nearest-first drawing behind a depth test, against
-    testing every fragment over the whole image: the same pixels, bit for bit."""
+    wholly), the content rectangle, nearest-first drawing behind a depth test and runs of
+    splats drawn as one quad, against one quad a splat and every fragment tested over the whole
+    image: the same pixels, bit for bit."""
     from diffhair.gl import renderer as gl_renderer
 
     style = template(name)
     layout, hair, shading = build(style)
     fast, slow = GLRenderer(layout, 160, 120, ctx=ctx), GLRenderer(layout, 160, 120, ctx=ctx)
-    slow.cull = False
+    slow.cull, slow.run = False, 1
     whole = gl_renderer.content_rect
     views = [dict(yaw_deg=y, pitch_deg=p) for y, p in ((0, 0), (40, 10), (-75, -20), (180, 0))]
     views.append(dict(head_box=(20, 10, 140, 130)))  # close up: the hair leaves the image
@@ -107,6 +108,7 @@ def test_fast_paths_draw_exactly_what_the_slow_paths_draw(ctx, name):
             gl_renderer.content_rect = whole
             x0, y0, x1, y1 = got.stats["content_rect"]
             assert (x1 - x0) * (y1 - y0) < 160 * 120 or "head_box" in view
+            assert got.stats["runs"] < 0.5 * want.stats["runs"] and want.stats["runs"] == want.stats["particles"]
             for layer in ("reference", "coverage", "outline", "diffuse", "highlight", "composite", "depth"):
                 np.testing.assert_array_equal(getattr(got, layer), getattr(want, layer), err_msg=f"{layer} {view}")
     finally:

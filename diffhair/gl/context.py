@@ -40,16 +40,16 @@ def shared_context():
     return _shared
 
 
-def shader_source(name: str) -> str:
+def shader_source(name: str, defines: dict | None = None) -> str:
     """A shader's GLSL with ``#include "file"`` lines replaced by that file (one level), the
-    constants both renderers share (:func:`diffhair.constants.glsl_defines`) defined after
-    the version line, and ``FRAGMENT_SHADER`` defined in fragment shaders."""
+    constants both renderers share (:func:`diffhair.constants.glsl_defines`) and ``defines``
+    defined after the version line, and ``FRAGMENT_SHADER`` defined in fragment shaders."""
     from ..constants import glsl_defines
 
     lines = []
     for line in (_SHADERS / name).read_text().splitlines():
         if line.startswith("#version"):
-            lines += [line, glsl_defines().rstrip("\n")]
+            lines += [line, glsl_defines().rstrip("\n")] + [f"#define {k} {v}" for k, v in (defines or {}).items()]
             if name.endswith(".frag"):
                 lines.append("#define FRAGMENT_SHADER")
         elif line.startswith("#include "):

@@ -52,8 +52,11 @@ PAD = 1
 BYTES_PER_PIXEL = 2 * 16 + 16 + 4 + 1 + 4 + 4
 MAX_BUFFER_BYTES = 3 * 2**30
 _STRIP_KEYS = ("ax", "ay", "bx", "by", "nx", "ny", "hw", "zig", "j", "links", "o", "z")
-#: Per segment splat: start and end particle, their widths and N.L, the root fade, the strand.
-_SPLAT_FLOATS = 12
+#: Segment splats one reference-pass instance draws at most (reference.vert lists RUN + 1 points).
+RUN = 4
+#: Per run: its RUN + 1 particles (position, width) and their N.L, each splat's root fade, and the
+#: strand, the run's length and its direction.
+_RUN_FLOATS = 4 * (RUN + 1) + (RUN + 1) + RUN + 3
 
 
 @partial(jax.jit, static_argnums=3)
@@ -111,6 +114,34 @@ def head_footprint(camera: Camera, head_center, head_radius: float) -> tuple[flo
     return float(uv[0]), float(uv[1]), float(reach)
 
 
+def splat_runs(starts: np.ndarray, ends: np.ndarray, longest: int):
+    """Cut the segment splats, in drawing order (splat k runs from particle ``starts[k]`` to
+    ``ends[k]``), into runs of at most ``longest`` that follow one another along a strand: each
+    splat ends where the next one starts (a run drawn root to tip), or starts where the next one
+    ends (drawn tip to root: reversed). Returns each run's splats (m, RUN; the last repeated past
+    its length), its RUN + 1 particles from one end to the other (splat j of a run joins
+    particles j and j + 1, the last repeated past its end), its length and whether it is
+    reversed."""
+    n = len(starts)
+    link = np.where(ends[:-1] == starts[1:], 1, np.where(ends[1:] == starts[:-1], 2, 0))  # k -> k + 1
+    cut = np.ones(n, bool)  # a new chain starts here: no link to the splat before, or another kind
+    cut[1:] = link == 0
+    cut[2:] |= (link[:-1] != 0) & (link[:-1] != link[1:])
+    chain_start = np.nonzero(cut)[0]
+    place = np.arange(n) - chain_start[np.cumsum(cut) - 1]
+    first = np.nonzero(place % longest == 0)[0]
+    count = np.diff(np.append(first, n))
+    reverse = np.zeros(len(first), bool)
+    multi = count > 1
+    reverse[multi] = link[first[multi]] == 2
+    last = first + count - 1
+    k = np.minimum(first[:, None] + np.arange(RUN + 1), last[:, None])
+    along = np.where(reverse[:, None], ends[k], starts[k])
+    end = np.where(reverse, starts[last], ends[last])
+    points = np.where(np.arange(RUN + 1) < count[:, None], along, end[:, None])
+    return starts[k[:, :RUN]], points, count, reverse
+
+
 class GLRenderer:
     """Renders one model's layout at one image size; ``ctx`` defaults to the process's shared
     headless EGL context (a window passes its own)."""
@@ -132,6 +163,9 @@ class GLRenderer:
         #: Skip the body test for particles the head cannot hide, and particles it hides wholly
         #: (False: test every fragment; the same picture, slower).
         self.cull = True
+        #: Segment splats an instance of the reference pass draws at most (1: one instance a
+        #: splat; the same picture, more fragments).
+        self.run = RUN
         ctx = self.ctx
         size = (self.width, self.height)
 
@@ -146,7 +180,8 @@ class GLRenderer:
 
         self.programs = {name: program("rect.vert", f"{name}.frag")
                          for name in ("body", "outline", "diffuse", "composite")}
-        self.programs["reference"] = program("reference.vert", "reference.frag")
+        self.programs["reference"] = ctx.program(vertex_shader=shader_source("reference.vert", {"RUN": RUN}),
+                                                 fragment_shader=shader_source("reference.frag", {"RUN": RUN}))
         self.programs["strips"] = program("strips.vert", "strips.frag")
 
         # The body and reference targets have a ring of PAD pixels round the image, drawn like the
@@ -168,12 +203,13 @@ class GLRenderer:
 
         corners = np.array([[-1, -1], [1, -1], [-1, 1], [1, 1]], np.float32)
         unit = np.array([[0, 0], [1, 0], [0, 1], [1, 1]], np.float32)
-        self.particle_buffer = ctx.buffer(reserve=layout.n_particles * _SPLAT_FLOATS * 4, dynamic=True)
+        self.particle_buffer = ctx.buffer(reserve=max(layout.n_particles, 1) * _RUN_FLOATS * 4, dynamic=True)
         self.strip_buffer = ctx.buffer(reserve=self.max_groups * 12 * 4, dynamic=True)
         self.vaos = {name: ctx.vertex_array(self.programs[name], []) for name in ("body", "outline", "diffuse", "composite")}
         self.vaos["reference"] = ctx.vertex_array(self.programs["reference"], [
             (ctx.buffer(corners.tobytes()), "2f", "corner"),
-            (self.particle_buffer, "3f 3f 2f 2f 1f 1f/i", "start", "end", "widths", "ndotl", "fade", "strand"),
+            (self.particle_buffer, "4f 4f 4f 4f 4f 4f 1f 4f 3f/i", "point0", "point1", "point2", "point3", "point4",
+             "ndotl_a", "ndotl_b", "fades", "run"),
         ])
         self.vaos["strips"] = ctx.vertex_array(self.programs["strips"], [
             (ctx.buffer(unit.tobytes()), "2f", "corner"),
@@ -222,21 +258,22 @@ class GLRenderer:
         if int(dropped):
             warnings.warn(f"diffhair GL renderer: {int(dropped)} highlight groups past capacity "
                           f"{self.max_groups}", RuntimeWarning, stacklevel=2)
-        ndotl, end = np.asarray(ndotl), self._next[order]
-        inst = np.empty((len(order), _SPLAT_FLOATS), np.float32)
-        inst[:, 0:3] = pos[order]
-        inst[:, 3:6] = pos[end]
-        inst[:, 6], inst[:, 7] = widths[order], widths[end]
-        inst[:, 8], inst[:, 9] = ndotl[order], ndotl[end]
-        inst[:, 10] = self._fade[order]
-        inst[:, 11] = self._strand[order]
+        ndotl = np.asarray(ndotl)
+        splats, points, count, reverse = splat_runs(order, self._next[order], self.run)
+        inst = np.empty((len(count), _RUN_FLOATS), np.float32)
+        n_points = RUN + 1
+        inst[:, :4 * n_points] = np.concatenate([pos[points], widths[points][..., None]], axis=-1).reshape(-1, 4 * n_points)
+        inst[:, 4 * n_points:5 * n_points] = ndotl[points]
+        inst[:, 5 * n_points:5 * n_points + RUN] = self._fade[splats]
+        inst[:, -3], inst[:, -2], inst[:, -1] = self._strand[splats[:, 0]], count, reverse
         self.particle_buffer.write(inst.tobytes())
         if len(segments):
             self.strip_buffer.write(segments.tobytes())
         self._set_shading(shading)
         host = time.perf_counter() - start
-        self._draw(camera, shading, center, len(order), len(segments))
-        self.last_stats = {"particles": len(order), "strip_segments": len(segments), "dropped_groups": int(dropped),
+        self._draw(camera, shading, center, len(count), len(segments))
+        self.last_stats = {"particles": len(order), "runs": len(count), "strip_segments": len(segments),
+                           "dropped_groups": int(dropped),
                            "host_s": host, "content_rect": self._rect}
         self._shading = shading
         return self.read() if read else None
@@ -255,7 +292,7 @@ class GLRenderer:
     def _outline_uniforms(self, shading: ShadingParams) -> dict:
         return {"threshold": float(shading.outline_threshold), "softness": OUTLINE_SOFTNESS}
 
-    def _draw(self, camera: Camera, shading: ShadingParams, center, n_particles: int, n_segments: int) -> None:
+    def _draw(self, camera: Camera, shading: ShadingParams, center, n_runs: int, n_segments: int) -> None:
         import moderngl
 
         ctx, p, t = self.ctx, self.programs, self.textures
@@ -287,7 +324,7 @@ class GLRenderer:
         ctx.depth_func = "<"  # billboards at depth 0.5: the first drawn at a pixel stays
         self._bind(p["reference"], padded, **head, cull=self.cull, textures={"body": t["body"]})
         self.fbos["reference"].use()
-        self.vaos["reference"].render(moderngl.TRIANGLE_STRIP, vertices=4, instances=n_particles)
+        self.vaos["reference"].render(moderngl.TRIANGLE_STRIP, vertices=4, instances=n_runs)
         ctx.disable(moderngl.DEPTH_TEST)
 
         if n_segments and self.enabled["highlight"]:

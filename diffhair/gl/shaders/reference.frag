@@ -1,34 +1,53 @@
 #version 330 core
-// A hard segment splat (diffhair.render.splat.capsule_alpha at its hard settings): the pixels
-// within r(u) of the point u of the segment nearest them; N.L interpolated along the axis (and
-// extrapolated over the caps), so tone boundaries are smooth curves. Hidden where the body is in
-// front of the particle (the paper's fragment depth test). Splats come nearest-in-drawing-order
-// first and a depth test keeps the first one drawn at each pixel: the painter's result, with
-// hidden fragments rejected before they are shaded.
+// Hard segment splats (diffhair.render.splat.capsule_alpha at its hard settings), the run's in
+// drawing order: the first whose pixels within r(u) of the point u of its segment nearest them
+// hold this pixel, and that the body is not in front of (the paper's fragment depth test),
+// writes it; N.L interpolated along the axis (and extrapolated over the caps), so tone
+// boundaries are smooth curves. Runs come nearest-in-drawing-order first and a depth test keeps
+// the first one drawn at each pixel: the painter's result, with hidden fragments rejected
+// before they are shaded.
 #include "common.glsl"
 #include "reference_buffer.glsl"
 uniform sampler2D body;  // (coverage, depth, N.L, 0)
-flat in vec4 v_segment;
-flat in vec2 v_radius;
-flat in vec2 v_ndotl;
-flat in float v_depth;
-flat in uint v_id;
-flat in int v_behind;
+flat in vec4 v_segment[RUN];
+flat in vec2 v_radius[RUN];
+flat in vec2 v_ndotl[RUN];
+flat in float v_depth[RUN];
+flat in uint v_id[RUN];
+flat in int v_state[RUN];
+flat in int v_count;
 out uvec4 reference;
 
 void main() {
-    vec2 p = fragment_pixel() - v_segment.xy;
-    vec2 d = v_segment.zw;
-    float len2 = dot(d, d);
-    float t = len2 > 1e-4 ? dot(p, d) / len2 : 0.0;
-    float u = clamp(t, 0.0, 1.0);
-    vec2 q = p - u * d;
-    float r = v_radius.x + u * v_radius.y;
-    if (dot(q, q) > r * r) discard;
-    if (v_behind != 0) {
-        vec4 b = texelFetch(body, ivec2(gl_FragCoord.xy), 0);
-        if (b.x > COVERAGE_CUT && v_depth > b.y) discard;
+    vec2 f = fragment_pixel();
+    // Which of the run's splats hold this pixel (most pixels of the quad: none, or only splats
+    // the depth test has already rejected the fragment for); the first the body does not hide
+    // is drawn.
+    uint covered = 0u;
+    float ts[RUN];
+    for (int j = 0; j < RUN; ++j) {
+        ts[j] = 0.0;
+        if (j >= v_count || v_state[j] == 0) continue;
+        vec2 p = f - v_segment[j].xy;
+        vec2 d = v_segment[j].zw;
+        float len2 = dot(d, d);
+        float t = len2 > 1e-4 ? dot(p, d) / len2 : 0.0;
+        float u = clamp(t, 0.0, 1.0);
+        vec2 q = p - u * d;
+        float r = v_radius[j].x + u * v_radius[j].y;
+        ts[j] = t;
+        covered |= dot(q, q) > r * r ? 0u : 1u << j;
     }
-    float ndotl = v_ndotl.x + clamp(t, -EXTRAPOLATE, 1.0 + EXTRAPOLATE) * v_ndotl.y;
-    reference = pack_reference(v_id, ndotl, v_depth, 1.0, 0.0);
+    if (covered == 0u) discard;
+    bool test_body = false;
+    for (int j = 0; j < RUN; ++j) test_body = test_body || (((covered >> j) & 1u) != 0u && v_state[j] == 2);
+    vec4 b = test_body ? texelFetch(body, ivec2(gl_FragCoord.xy), 0) : vec4(0.0);
+    int hit = -1;
+    for (int j = RUN - 1; j >= 0; --j) {
+        bool hidden = v_state[j] == 2 && b.x > COVERAGE_CUT && v_depth[j] > b.y;
+        hit = ((covered >> j) & 1u) != 0u && !hidden ? j : hit;
+    }
+    if (hit < 0) discard;
+    float ndotl = v_ndotl[hit].x + clamp(ts[hit], -EXTRAPOLATE, 1.0 + EXTRAPOLATE) * v_ndotl[hit].y;
+    reference = pack_reference(v_id[hit], ndotl, v_depth[hit], 1.0, 0.0);
 }
