@@ -7,7 +7,6 @@ in the order it returns. Gradients never flow through it.
 
 from __future__ import annotations
 
-import heapq
 
 import numpy as np
 
@@ -53,15 +52,16 @@ def monotone_pieces(distance: np.ndarray, tolerance: float) -> list[np.ndarray]:
     cuts = []
     direction = 0
     extreme = 0
+    dl = d.tolist()  # the scan runs on Python floats: indexing numpy scalars costs several times more
     for i in range(1, n):
         if direction == 0:
-            if abs(d[i] - d[0]) > tolerance:
-                direction = 1 if d[i] > d[0] else -1
+            if abs(dl[i] - dl[0]) > tolerance:
+                direction = 1 if dl[i] > dl[0] else -1
                 extreme = i
             continue
-        if direction * (d[i] - d[extreme]) >= 0:
+        if direction * (dl[i] - dl[extreme]) >= 0:
             extreme = i
-        elif abs(d[i] - d[extreme]) > tolerance:
+        elif abs(dl[i] - dl[extreme]) > tolerance:
             cuts.append(extreme)
             direction = -direction
             extreme = i
@@ -123,8 +123,13 @@ def merge_far_to_near(pieces: list[np.ndarray], distance: np.ndarray) -> np.ndar
     the far end of a later piece over the near end of an earlier one where they meet at the
     turn; merging the far-to-near runs draws every particle after all farther ones.
     """
-    runs = [[(-distance[i], k, i) for i in p] for k, p in enumerate(pieces)]
-    return np.array([i for _, _, i in heapq.merge(*runs)], dtype=np.int64)
+    # A merge of runs that are not quite sorted (a piece may turn back within the tolerance)
+    # emits each run in blocks that start at a new running maximum of its key: the result is
+    # the runs sorted by (running maximum, run, place), which heapq.merge gives too.
+    idx = np.concatenate(pieces).astype(np.int64)
+    key = np.concatenate([np.maximum.accumulate(-np.asarray(distance, np.float64)[p]) for p in pieces])
+    run = np.repeat(np.arange(len(pieces)), [len(p) for p in pieces])
+    return idx[np.lexsort((np.arange(len(idx)), run, key))]
 
 
 def split_count(layout: HairLayout, positions: np.ndarray, eye: np.ndarray, tolerance: float | None = None) -> int:

@@ -183,3 +183,59 @@ def test_a_size_beyond_the_gl_buffers_is_one_line_and_exit_2(tmp_path, capsys):
     assert main(["render", str(style), "--out", str(tmp_path / "x.png"), "--size", "8192"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "GiB of render targets" in err[0] and not (tmp_path / "x.png").exists()
+
+
+def _strand_sobel_ink(layers, threshold: float, softness: float) -> tuple[np.ndarray, np.ndarray]:
+    """The outline's ink from a frame's read-back reference layers, in numpy: the Sobel of hair
+    and body coverage, and of the strands' identities (any two taps of one strand with the dot
+    product 1, of two strands ID_CROSS) weighted by root fade and coverage; and how many strands
+    the taps of each pixel show."""
+    from diffhair.constants import ID_CROSS
+
+    ref = layers.reference
+    w = np.linalg.norm(ref[..., :4], axis=-1)  # fade x coverage / ID_STEP
+    cov = ref[..., 4:6]
+    strand = np.where(w > 0, layers.strand, -1)
+    pad = lambda a: np.pad(a, [(1, 1), (1, 1)] + [(0, 0)] * (a.ndim - 2), mode="edge")  # noqa: E731
+    w, cov, strand = pad(w), pad(cov), pad(strand)
+    h, wd = layers.strand.shape
+    taps = [(dy, dx, float(dx * (2 - abs(dy))), float(dy * (2 - abs(dx)))) for dy in (-1, 0, 1) for dx in (-1, 0, 1)
+            if (dy, dx) != (0, 0)]
+    at = lambda a, dy, dx: a[1 + dy:1 + dy + h, 1 + dx:1 + dx + wd]  # noqa: E731
+    c = np.stack([np.stack([kx * at(w, dy, dx), ky * at(w, dy, dx)], -1) for dy, dx, kx, ky in taps])  # (8, h, w, 2)
+    s = np.stack([at(strand, dy, dx) for dy, dx, _, _ in taps])
+    g = sum(np.stack([kx * at(cov, dy, dx), ky * at(cov, dy, dx)]) for dy, dx, kx, ky in taps)  # (2, h, w, 2)
+    total = c.sum(axis=0)
+    per_strand = np.zeros((h, wd))
+    for value in np.unique(s[s >= 0]):
+        part = np.where((s == value)[..., None], c, 0.0).sum(axis=0)
+        per_strand += np.sum(part * part, axis=-1)
+    sq = (ID_CROSS * np.sum(total * total, axis=-1) + (1.0 - ID_CROSS) * per_strand + np.sum(g * g, axis=(0, -1))) / 16.0
+    strength = np.sqrt(np.maximum(sq, 0.0) + 1e-12) - 1e-6
+    x = np.clip((strength - threshold) / softness + 0.5, 0.0, 1.0)
+    shown = np.array([[len(set(s[:, i, j][s[:, i, j] >= 0])) for j in range(wd)] for i in range(h)])
+    return x * x * (3.0 - 2.0 * x), shown
+
+
+def test_the_outline_is_the_strand_sobel_of_the_reference_buffer(ctx, monkeypatch):
+    """The GL outline (its Sobel reads 8-bit edge texels, and takes a short cut where the taps
+    show at most two strands) against the same Sobel computed in numpy from the read-back
+    reference layers, with the ink's step widened so that its strength shows: every pixel, and
+    the pixels where three strands or more meet in particular."""
+    from diffhair.gl import renderer as gl_renderer
+
+    monkeypatch.setattr(gl_renderer, "OUTLINE_SOFTNESS", 1.5)
+    style = template("spiky")
+    layout, hair, shading = build(style)
+    camera = head_camera(SIZE, SIZE, head_center=style.head_center, head_radius=style.head_radius, yaw_deg=20.0)
+    gl = GLRenderer(layout, SIZE, SIZE, ctx=ctx)
+    layers = gl.render(hair, shading, camera)
+    gl.release()
+    want, shown = _strand_sobel_ink(layers, float(shading.outline_threshold), 1.5)
+    x0, y0, x1, y1 = layers.stats["content_rect"]
+    inside = np.zeros(want.shape, bool)
+    inside[max(y0, 1):min(y1, SIZE - 1), max(x0, 1):min(x1, SIZE - 1)] = True  # the image's border: edge replication
+    error = np.abs(layers.outline - want)[inside]
+    assert error.max() < 0.01
+    junctions = inside & (shown >= 3)
+    assert junctions.sum() > 20 and np.abs(layers.outline - want)[junctions].max() < 0.01

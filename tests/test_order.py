@@ -96,3 +96,21 @@ def test_vectorised_order_matches_the_strand_by_strand_loop():
                 np.testing.assert_array_equal(draw_order(layout, pos, eye), want)
                 twisted_views += split_count(layout, pos, eye) > 0
     assert twisted_views > 5  # the twisted path was exercised, not only the vectorised one
+
+
+def test_merge_of_twisted_pieces_is_the_heap_merge():
+    """The vectorised merge against heapq.merge, on pieces that turn back within the tolerance
+    (not sorted), with ties in distance across pieces."""
+    import heapq
+
+    from diffhair.order import merge_far_to_near
+
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        n = int(rng.integers(2, 40))
+        distance = np.round(rng.uniform(0.0, 3.0, n), 1)  # rounded: equal distances happen
+        cuts = np.sort(rng.choice(np.arange(1, n), size=int(rng.integers(0, min(4, n - 1) + 1)), replace=False))
+        pieces = [p[::-1] if rng.random() < 0.5 else p for p in np.split(np.arange(n), cuts)]
+        runs = [[(-distance[i], k, i) for i in p] for k, p in enumerate(pieces)]
+        want = np.array([i for _, _, i in heapq.merge(*runs)])
+        np.testing.assert_array_equal(merge_far_to_near(pieces, distance), want)

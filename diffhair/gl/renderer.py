@@ -48,8 +48,9 @@ AA_PX, OUTLINE_SOFTNESS = float(HARD.aa_px), float(HARD.outline)
 #: The ring round the body and reference targets (reference_buffer.glsl's PAD).
 PAD = 1
 #: Render targets per pixel: the body and the diffuse layer (RGBA float), the RGBA32UI reference
-#: buffer, the 8-bit picture and highlight, the outline layer (float) and the depth buffer.
-BYTES_PER_PIXEL = 2 * 16 + 16 + 4 + 1 + 4 + 4
+#: buffer and its RGBA8 edge texels, the 8-bit picture and highlight, the outline layer (float)
+#: and the depth buffer.
+BYTES_PER_PIXEL = 2 * 16 + 16 + 4 + 4 + 1 + 4 + 4
 MAX_BUFFER_BYTES = 3 * 2**30
 _STRIP_KEYS = ("ax", "ay", "bx", "by", "nx", "ny", "hw", "zig", "j", "links", "o", "z")
 #: Segment splats one reference-pass instance draws at most (reference.vert lists RUN + 1 points).
@@ -62,12 +63,12 @@ _RUN_FLOATS = 4 * (RUN + 1) + (RUN + 1) + RUN + 3
 @partial(jax.jit, static_argnums=3)
 def _frame_inputs(layout: HairLayout, parts: Particles, shading: ShadingParams, max_groups: int,
                   camera: Camera):
-    """Per-particle N.L and the highlight strips' segments (pixels) for one view and light."""
+    """The highlight strips' segments (pixels) for one view and light, and the groups dropped."""
     groups = specular_groups(layout, parts, shading, HARD.specular, max_groups)
     links = link_groups(layout, groups, shading.link_distance)
     items, _, _ = strip_segments(groups, links, camera, shading, HARD.aa_px)
     segments = jnp.stack([items[k] for k in _STRIP_KEYS], axis=1)
-    return parts.normal @ shading.light_direction, segments, groups.dropped
+    return segments, groups.dropped
 
 
 _particles = jax.jit(particles)
@@ -179,7 +180,7 @@ class GLRenderer:
             return tex
 
         self.programs = {name: program("rect.vert", f"{name}.frag")
-                         for name in ("body", "outline", "diffuse", "composite")}
+                         for name in ("body", "edges", "outline", "diffuse", "composite")}
         self.programs["reference"] = ctx.program(vertex_shader=shader_source("reference.vert", {"RUN": RUN}),
                                                  fragment_shader=shader_source("reference.frag", {"RUN": RUN}))
         self.programs["strips"] = program("strips.vert", "strips.frag")
@@ -188,12 +189,13 @@ class GLRenderer:
         # rest, so the outline's Sobel reads its neighbours without a bounds test.
         padded = (self.width + 2 * PAD, self.height + 2 * PAD)
         t = self.textures = {"body": target(4, size=padded), "reference": target(4, "u4", size=padded),
+                             "edges": target(4, "f1", size=padded),
                              "highlight": target(1, "f1"), "composite": target(4, "f1"), "ink": target(1),
                              "diffuse": target(4)}
         self.depth = ctx.depth_renderbuffer(padded)  # "already drawn" for the reference pass
         self.fbos = {
             "body": ctx.framebuffer([t["body"], t["reference"]], self.depth),
-            "reference": ctx.framebuffer([t["reference"]], self.depth),
+            "reference": ctx.framebuffer([t["reference"]], self.depth), "edges": ctx.framebuffer([t["edges"]]),
             "strips": ctx.framebuffer([t["highlight"]]), "composite": ctx.framebuffer([t["composite"]]),
             "outline": ctx.framebuffer([t["ink"]]), "diffuse": ctx.framebuffer([t["diffuse"]]),
         }
@@ -205,7 +207,8 @@ class GLRenderer:
         unit = np.array([[0, 0], [1, 0], [0, 1], [1, 1]], np.float32)
         self.particle_buffer = ctx.buffer(reserve=max(layout.n_particles, 1) * _RUN_FLOATS * 4, dynamic=True)
         self.strip_buffer = ctx.buffer(reserve=self.max_groups * 12 * 4, dynamic=True)
-        self.vaos = {name: ctx.vertex_array(self.programs[name], []) for name in ("body", "outline", "diffuse", "composite")}
+        self.vaos = {name: ctx.vertex_array(self.programs[name], [])
+                     for name in ("body", "edges", "outline", "diffuse", "composite")}
         self.vaos["reference"] = ctx.vertex_array(self.programs["reference"], [
             (ctx.buffer(corners.tobytes()), "2f", "corner"),
             (self.particle_buffer, "4f 4f 4f 4f 4f 4f 1f 4f 3f/i", "point0", "point1", "point2", "point3", "point4",
@@ -221,7 +224,7 @@ class GLRenderer:
         self._next = np.asarray(segment_ends(layout))
         self._fade = np.asarray(root_fade(np.asarray(layout.t)), np.float32)
         self._strand = np.asarray(layout.strand, np.float32)
-        self._parts_key = None
+        self._parts_key = self._host_key = None
         self._shading = None  # the last frame's (its outline and diffuse layers are drawn on read)
         self._rect = (0, 0, self.width, self.height)
         self.last_stats: dict = {}
@@ -247,18 +250,18 @@ class GLRenderer:
         parts = self.particles(hair)
         layout = self.layout
         center = np.asarray(layout.head_center if head_center is None else head_center, np.float32)
-        # JAX runs the highlight's host side on its own threads while numpy does the order.
-        ndotl, segments, dropped = _frame_inputs(layout, parts, shading, self.max_groups, camera)
-        pos, widths = np.asarray(parts.position), np.asarray(parts.width)
+        # JAX computes the highlight strips on its own threads while the host does the rest.
+        segments, dropped = _frame_inputs(layout, parts, shading, self.max_groups, camera)
+        pos, widths, normals = self._host_arrays(parts)
+        self._rect = content_rect(camera, pos, widths, center, float(layout.head_radius))
+        frame = self._frame_uniforms(camera, shading, center)
+        host = time.perf_counter() - start
+        self._draw_body(frame)
+
+        start = time.perf_counter()
         # Nearest in drawing order first: the depth test keeps the first fragment at each pixel.
         order = draw_order(layout, pos, np.asarray(camera.eye))[::-1]
-        self._rect = content_rect(camera, pos, widths, center, float(layout.head_radius))
-        segments = np.asarray(segments, np.float32)
-        segments = segments[segments[:, 10] > 0]  # drawn segments have a strength
-        if int(dropped):
-            warnings.warn(f"diffhair GL renderer: {int(dropped)} highlight groups past capacity "
-                          f"{self.max_groups}", RuntimeWarning, stacklevel=2)
-        ndotl = np.asarray(ndotl)
+        ndotl = normals @ np.asarray(shading.light_direction, np.float32)
         splats, points, count, reverse = splat_runs(order, self._next[order], self.run)
         inst = np.empty((len(count), _RUN_FLOATS), np.float32)
         n_points = RUN + 1
@@ -267,16 +270,31 @@ class GLRenderer:
         inst[:, 5 * n_points:5 * n_points + RUN] = self._fade[splats]
         inst[:, -3], inst[:, -2], inst[:, -1] = self._strand[splats[:, 0]], count, reverse
         self.particle_buffer.write(inst.tobytes())
+        host += time.perf_counter() - start
+        self._draw_reference(frame, len(count))
+
+        start = time.perf_counter()
+        segments = np.asarray(segments, np.float32)
+        segments = segments[segments[:, 10] > 0]  # drawn segments have a strength
+        if int(dropped):
+            warnings.warn(f"diffhair GL renderer: {int(dropped)} highlight groups past capacity "
+                          f"{self.max_groups}", RuntimeWarning, stacklevel=2)
         if len(segments):
             self.strip_buffer.write(segments.tobytes())
         self._set_shading(shading)
-        host = time.perf_counter() - start
-        self._draw(camera, shading, center, len(count), len(segments))
+        host += time.perf_counter() - start
+        self._draw_strips_and_composite(frame, shading, len(segments))
         self.last_stats = {"particles": len(order), "runs": len(count), "strip_segments": len(segments),
-                           "dropped_groups": int(dropped),
-                           "host_s": host, "content_rect": self._rect}
+                           "dropped_groups": int(dropped), "host_s": host, "content_rect": self._rect}
         self._shading = shading
         return self.read() if read else None
+
+    def _host_arrays(self, parts: Particles) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Positions, widths and normals of the particles on the host (kept while they are the same)."""
+        if self._host_key is not parts:
+            self._host_key = parts
+            self._host = tuple(np.asarray(x, np.float32) for x in (parts.position, parts.width, parts.normal))
+        return self._host
 
     def _set_shading(self, shading: ShadingParams) -> None:
         self.ramp.write(ramp_texture_data(shading).tobytes())
@@ -292,10 +310,8 @@ class GLRenderer:
     def _outline_uniforms(self, shading: ShadingParams) -> dict:
         return {"threshold": float(shading.outline_threshold), "softness": OUTLINE_SOFTNESS}
 
-    def _draw(self, camera: Camera, shading: ShadingParams, center, n_runs: int, n_segments: int) -> None:
-        import moderngl
-
-        ctx, p, t = self.ctx, self.programs, self.textures
+    def _frame_uniforms(self, camera: Camera, shading: ShadingParams, center) -> dict:
+        """The uniforms of one frame's passes, by what they describe."""
         rot = np.asarray(camera.rotation, np.float64)
         principal = np.asarray(camera.principal, np.float64)
         cam = {"cam_x": tuple(rot[0]), "cam_y": tuple(rot[1]), "cam_z": tuple(rot[2]),
@@ -303,33 +319,52 @@ class GLRenderer:
                "principal": tuple(principal), "viewport": (self.width, self.height)}
         # The body and reference passes draw into the padded targets: the image moved by PAD.
         padded = {**cam, "principal": tuple(principal + PAD), "viewport": (self.width + 2 * PAD, self.height + 2 * PAD)}
-        light = tuple(np.asarray(shading.light_direction, np.float64))
-        rect = {"rect": self._rect_uniform()}
         u, v, reach = head_footprint(camera, center, float(self.layout.head_radius))
         head = {"head_center": tuple(center), "head_radius": float(self.layout.head_radius),
                 "head_px": (u + PAD, v + PAD, reach), "body_shown": self.enabled["body"]}
+        return {"cam": cam, "padded": padded, "head": head, "light": tuple(np.asarray(shading.light_direction, np.float64))}
+
+    def _draw_body(self, frame: dict) -> None:
+        import moderngl
+
+        ctx = self.ctx
         ctx.disable(moderngl.CULL_FACE | moderngl.BLEND)
         # Only these two are read outside the content rectangle (the strips' quads reach past
         # it; the composite is the picture): the body pass writes the others wherever they are read.
         self.fbos["strips"].clear()
         self.fbos["composite"].clear()
-
         # The body pass also starts the reference buffer and the depth test inside the rectangle.
         ctx.enable(moderngl.DEPTH_TEST)
         ctx.depth_func = "1"  # always: write the rectangle's depth of 1
-        self._bind(p["body"], padded, rect=self._rect_uniform(PAD), **head, light_direction=light, aa_px=AA_PX)
+        self._bind(self.programs["body"], frame["padded"], rect=self._rect_uniform(PAD), **frame["head"],
+                   light_direction=frame["light"], aa_px=AA_PX)
         self.fbos["body"].use()
         self.vaos["body"].render(moderngl.TRIANGLE_STRIP, vertices=4)
+        ctx.disable(moderngl.DEPTH_TEST)
 
+    def _draw_reference(self, frame: dict, n_runs: int) -> None:
+        import moderngl
+
+        ctx = self.ctx
+        ctx.enable(moderngl.DEPTH_TEST)
         ctx.depth_func = "<"  # billboards at depth 0.5: the first drawn at a pixel stays
-        self._bind(p["reference"], padded, **head, cull=self.cull, textures={"body": t["body"]})
+        self._bind(self.programs["reference"], frame["padded"], **frame["head"], cull=self.cull,
+                   textures={"body": self.textures["body"]})
         self.fbos["reference"].use()
         self.vaos["reference"].render(moderngl.TRIANGLE_STRIP, vertices=4, instances=n_runs)
         ctx.disable(moderngl.DEPTH_TEST)
+        self._bind(self.programs["edges"], frame["padded"], rect=self._rect_uniform(PAD),
+                   textures={"reference": self.textures["reference"]})
+        self.fbos["edges"].use()
+        self.vaos["edges"].render(moderngl.TRIANGLE_STRIP, vertices=4)
 
+    def _draw_strips_and_composite(self, frame: dict, shading: ShadingParams, n_segments: int) -> None:
+        import moderngl
+
+        ctx, p, t = self.ctx, self.programs, self.textures
         if n_segments and self.enabled["highlight"]:
-            self._bind(p["strips"], cam, aa_px=AA_PX, ztol=STRIP_DEPTH_TOLERANCE * float(self.layout.head_radius),
-                       textures={"reference": t["reference"]})
+            self._bind(p["strips"], frame["cam"], aa_px=AA_PX,
+                       ztol=STRIP_DEPTH_TOLERANCE * float(self.layout.head_radius), textures={"reference": t["reference"]})
             self.fbos["strips"].use()
             ctx.enable(moderngl.BLEND)
             ctx.blend_func = moderngl.ONE, moderngl.ONE_MINUS_SRC_COLOR  # 1 - (1 - a)(1 - b)
@@ -338,10 +373,10 @@ class GLRenderer:
 
         spec = np.asarray(shading.spec_color, np.float64) * np.asarray(shading.light_color, np.float64)
         passes = (self.enabled["diffuse"], self.enabled["highlight"], self.enabled["outline"])
-        self._bind(p["composite"], {}, **rect, **self._outline_uniforms(shading), spec_color=tuple(spec),
-                   outline_color=tuple(np.asarray(shading.outline_color, np.float64)), passes=passes,
-                   textures={"body": t["body"], "reference": t["reference"], "ramp": self.ramp,
-                             "highlight": t["highlight"]})
+        self._bind(p["composite"], {}, rect=self._rect_uniform(), **self._outline_uniforms(shading),
+                   spec_color=tuple(spec), outline_color=tuple(np.asarray(shading.outline_color, np.float64)),
+                   passes=passes, textures={"reference": t["reference"], "edges": t["edges"], "ramp": self.ramp,
+                                            "highlight": t["highlight"]})
         self.fbos["composite"].use()
         self.vaos["composite"].render(moderngl.TRIANGLE_STRIP, vertices=4)
 
@@ -368,7 +403,7 @@ class GLRenderer:
             if name == "outline" and not self.enabled["outline"]:
                 continue
             self._bind(self.programs[name], {}, **rect, **self._outline_uniforms(shading),
-                       textures={"reference": t["reference"], "ramp": self.ramp})
+                       textures={"reference": t["reference"], "edges": t["edges"], "ramp": self.ramp})
             self.fbos[name].use()
             self.vaos[name].render(moderngl.TRIANGLE_STRIP, vertices=4)
 

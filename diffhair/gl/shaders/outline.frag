@@ -3,11 +3,11 @@
 #include "common.glsl"
 #include "reference_buffer.glsl"
 #include "outline.glsl"
-uniform usampler2D reference;
+uniform sampler2D edges;
 uniform float threshold;
 uniform float softness;
 out float ink;
 
 void main() {
-    ink = outline_ink(reference, ivec2(gl_FragCoord.xy) + PAD, threshold, softness);
+    ink = outline_ink(edges, ivec2(gl_FragCoord.xy) + PAD, threshold, softness);
 }

@@ -3,40 +3,44 @@
 // renderer's simplex vertices with one told apart from another by strand, not by colour: any two
 // taps of one strand have the dot product 1, of two strands ID_CROSS (what the JAX renderer's
 // strand_edges makes of its five colours), so every pair of strands that meet is inked. Ink
-// where the magnitude passes the threshold, with the JAX renderer's hard step. q is the pixel's
-// texel in the padded reference buffer: every neighbour exists (constant offsets, no bounds
-// test: the cheap fetch on a CPU rasterizer).
-float outline_ink(usampler2D reference, ivec2 q, float threshold, float softness) {
+// where the magnitude passes the threshold, with the JAX renderer's hard step. It reads the edge
+// texels (reference_buffer.glsl); q is the pixel's texel in the padded targets: every neighbour
+// exists (constant offsets, no bounds test: the cheap fetch on a CPU rasterizer).
+float outline_ink(sampler2D edges, ivec2 q, float threshold, float softness) {
     // The eight neighbours (the centre has weight 0 in both kernels; offsets must be constant).
-    uvec4 n[8] = uvec4[8](texelFetchOffset(reference, q, 0, ivec2(-1, -1)), texelFetchOffset(reference, q, 0, ivec2(0, -1)),
-                          texelFetchOffset(reference, q, 0, ivec2(1, -1)), texelFetchOffset(reference, q, 0, ivec2(-1, 0)),
-                          texelFetchOffset(reference, q, 0, ivec2(1, 0)), texelFetchOffset(reference, q, 0, ivec2(-1, 1)),
-                          texelFetchOffset(reference, q, 0, ivec2(0, 1)), texelFetchOffset(reference, q, 0, ivec2(1, 1)));
+    vec4 n[8] = vec4[8](texelFetchOffset(edges, q, 0, ivec2(-1, -1)), texelFetchOffset(edges, q, 0, ivec2(0, -1)),
+                        texelFetchOffset(edges, q, 0, ivec2(1, -1)), texelFetchOffset(edges, q, 0, ivec2(-1, 0)),
+                        texelFetchOffset(edges, q, 0, ivec2(1, 0)), texelFetchOffset(edges, q, 0, ivec2(-1, 1)),
+                        texelFetchOffset(edges, q, 0, ivec2(0, 1)), texelFetchOffset(edges, q, 0, ivec2(1, 1)));
     const float kx[8] = float[8](-1.0, 0.0, 1.0, -2.0, 2.0, -1.0, 0.0, 1.0);
     const float ky[8] = float[8](-1.0, -2.0, -1.0, 0.0, 0.0, 1.0, 2.0, 1.0);
     vec2 gx = vec2(0.0), gy = vec2(0.0);
     int s[8];
     vec2 c[8];  // each tap's kernel weights times its faded identity's length
-    vec2 sum = vec2(0.0);
-    int first = -1;
-    bool one = true;  // all taps with an identity show one strand (most pixels): no pair terms
+    vec2 sum = vec2(0.0), first_sum = vec2(0.0);
+    int first = -1, second = -1;
+    bool two = true;  // the taps with an identity show at most two strands (nearly all pixels)
     for (int i = 0; i < 8; ++i) {
-        vec2 cov = unpack_coverage(n[i].w);
-        gx += kx[i] * cov;
-        gy += ky[i] * cov;
-        s[i] = unpack_strand(n[i].x);
-        float w = s[i] >= 0 ? unpack_fade(n[i].x) * cov.x / ID_STEP : 0.0;
+        Edge e = unpack_edge(n[i]);
+        gx += kx[i] * e.coverage;
+        gy += ky[i] * e.coverage;
+        s[i] = e.strand;
+        float w = e.faded / ID_STEP;
         c[i] = vec2(kx[i], ky[i]) * w;
         sum += c[i];
         if (w > 0.0) {
             first = first < 0 ? s[i] : first;
-            one = one && s[i] == first;
+            bool other = s[i] != first;
+            two = two && (!other || second < 0 || s[i] == second);
+            second = other && second < 0 ? s[i] : second;
+            first_sum += other ? vec2(0.0) : c[i];
         }
     }
     // |sum_i c_i e_i|^2 with e_i . e_j = 1 for one strand, ID_CROSS for two:
-    // ID_CROSS |sum_i c_i|^2 + (1 - ID_CROSS) sum over pairs of one strand of c_i . c_j.
-    float same = dot(sum, sum);
-    if (!one) {
+    // ID_CROSS |sum_i c_i|^2 + (1 - ID_CROSS) sum over strands s of |sum of s's c_i|^2.
+    vec2 rest = sum - first_sum;  // the second strand's (zero with one strand, or none)
+    float same = dot(first_sum, first_sum) + dot(rest, rest);
+    if (!two) {  // three strands or more meet here: every pair of taps
         same = 0.0;
         for (int i = 0; i < 8; ++i) {
             vec2 acc = c[i];

@@ -10,7 +10,7 @@
 #include "reference_buffer.glsl"
 uniform sampler2D body;  // (coverage, depth, N.L, 0)
 flat in vec4 v_segment[RUN];
-flat in vec2 v_radius[RUN];
+flat in vec3 v_radius[RUN];
 flat in vec2 v_ndotl[RUN];
 flat in float v_depth[RUN];
 flat in uint v_id[RUN];
@@ -30,8 +30,7 @@ void main() {
         if (j >= v_count || v_state[j] == 0) continue;
         vec2 p = f - v_segment[j].xy;
         vec2 d = v_segment[j].zw;
-        float len2 = dot(d, d);
-        float t = len2 > 1e-4 ? dot(p, d) / len2 : 0.0;
+        float t = dot(p, d) * v_radius[j].z;
         float u = clamp(t, 0.0, 1.0);
         vec2 q = p - u * d;
         float r = v_radius[j].x + u * v_radius[j].y;

@@ -23,7 +23,7 @@ in float ndotl_b;       // N.L at point 4
 in vec4 fades;          // the root fade g(t) of each splat's particle
 in vec3 run;            // the strand's index, the splats in the run, reversed (0 or 1)
 flat out vec4 v_segment[RUN];  // start and axis, pixels
-flat out vec2 v_radius[RUN];   // radius at the start and its change along the axis
+flat out vec3 v_radius[RUN];   // radius at the start, its change along the axis, 1 / |axis|^2 (0: no axis)
 flat out vec2 v_ndotl[RUN];    // N.L at the start and its change along the axis
 flat out float v_depth[RUN];
 flat out uint v_id[RUN];
@@ -59,7 +59,8 @@ void main() {
         vec3 a = project(pa, points[ia].w), b = project(pb, points[ib].w);
         vec2 d = b.xy - a.xy;
         v_segment[j] = vec4(a.xy, d);
-        v_radius[j] = vec2(a.z, b.z - a.z);
+        float len2 = dot(d, d);
+        v_radius[j] = vec3(a.z, b.z - a.z, len2 > 1e-4 ? 1.0 / len2 : 0.0);
         v_ndotl[j] = vec2(nl[ia], nl[ib] - nl[ia]);
         v_depth[j] = pa.z;
         v_id[j] = pack_strand(run.x, fades[j]);
