@@ -239,3 +239,25 @@ def test_the_outline_is_the_strand_sobel_of_the_reference_buffer(ctx, monkeypatc
     assert error.max() < 0.01
     junctions = inside & (shown >= 3)
     assert junctions.sum() > 20 and np.abs(layers.outline - want)[junctions].max() < 0.01
+
+
+def test_a_renderer_follows_new_tones_and_lights_from_frame_to_frame(ctx):
+    """The toon ramp is uploaded again only when the tones change: a second frame with other
+    colours, or only another light, draws what a fresh renderer draws."""
+    import equinox as eqx
+    import jax.numpy as jnp
+
+    style = template("bob")
+    layout, hair, shading = build(style)
+    camera = head_camera(96, 96, head_center=style.head_center, head_radius=style.head_radius)
+    recoloured = eqx.tree_at(lambda s: s.hair_colors, shading, shading.hair_colors[::-1])
+    relit = eqx.tree_at(lambda s: s.light_direction, shading, jnp.asarray([-0.6, 0.3, 0.74], jnp.float32))
+    gl = GLRenderer(layout, 96, 96, ctx=ctx)
+    first = gl.render(hair, shading, camera).composite
+    for other in (recoloured, relit, shading):
+        got = gl.render(hair, other, camera).composite
+        fresh = GLRenderer(layout, 96, 96, ctx=ctx)
+        np.testing.assert_array_equal(got, fresh.render(hair, other, camera).composite)
+        fresh.release()
+        assert other is shading or np.abs(got - first).max() > 0.1
+    gl.release()

@@ -224,7 +224,7 @@ class GLRenderer:
         self._next = np.asarray(segment_ends(layout))
         self._fade = np.asarray(root_fade(np.asarray(layout.t)), np.float32)
         self._strand = np.asarray(layout.strand, np.float32)
-        self._parts_key = self._host_key = None
+        self._parts_key = self._host_key = self._tones = None
         self._shading = None  # the last frame's (its outline and diffuse layers are drawn on read)
         self._rect = (0, 0, self.width, self.height)
         self.last_stats: dict = {}
@@ -297,7 +297,11 @@ class GLRenderer:
         return self._host
 
     def _set_shading(self, shading: ShadingParams) -> None:
-        self.ramp.write(ramp_texture_data(shading).tobytes())
+        # The ramp changes with the tones only: a light that moves keeps the same (immutable) arrays.
+        tones = (shading.hair_thresholds, shading.hair_colors, shading.skin_thresholds, shading.skin_colors)
+        if self._tones is None or any(a is not b for a, b in zip(tones, self._tones)):
+            self.ramp.write(ramp_texture_data(shading).tobytes())
+            self._tones = tones if all(isinstance(a, jax.Array) for a in tones) else None
 
     def _rect_uniform(self, grow: int = 0) -> tuple:
         """The content rectangle grown by ``grow`` pixels, in the clip space of the image
