@@ -1,12 +1,15 @@
 """The real-time renderer: the paper's GPU pipeline on OpenGL 3.3 core through moderngl.
 
-    body pass      the head sphere ray-cast per pixel: coverage, depth, N.L      body.frag
-    reference      instanced segment splats in the paper's order, body depth     reference.vert/.frag
-                   test, N.L per pixel -> one RGBA32UI texel a pixel (the
-                   topmost strand and its fade, N.L, depth, coverages)           reference_buffer.glsl
+    body pass      the head sphere ray-cast per pixel starts the reference      body.frag, head.glsl
+                   buffer: the body's coverage and N.L where no hair is
+    reference      runs of segment splats in the paper's order, the body's      reference.vert/.frag
+                   depth test (the head cast again), N.L per pixel -> one
+                   RGBA32UI texel a pixel (the topmost strand and its fade,
+                   N.L, depth, coverages)                                       reference_buffer.glsl
+    edges          what the Sobel reads of each pixel, as RGBA8 texels          edges.frag
     strips         linked highlight strips, the zigzag computed per pixel        strips.vert/.frag
     composite      body; the diffuse pass (the hair ramp per pixel, deferred)   composite.frag,
-                   and the outline pass (Sobel over the reference buffer) run   tones.glsl,
+                   and the outline pass (Sobel over the edge texels) run        tones.glsl,
                    per pixel here; highlight; outlines                          outline.glsl
 
 The outline and diffuse layers get targets of their own (outline.frag, diffuse.frag) only when a
@@ -45,12 +48,12 @@ from .textures import RAMP_TEXELS, ramp_texture_data
 #: floats: a JAX scalar in numpy arithmetic would turn it into JAX calls).
 HARD = Sharpness.hard()
 AA_PX, OUTLINE_SOFTNESS = float(HARD.aa_px), float(HARD.outline)
-#: The ring round the body and reference targets (reference_buffer.glsl's PAD).
+#: The ring round the reference and edge targets (reference_buffer.glsl's PAD).
 PAD = 1
-#: Render targets per pixel: the body and the diffuse layer (RGBA float), the RGBA32UI reference
-#: buffer and its RGBA8 edge texels, the 8-bit picture and highlight, the outline layer (float)
-#: and the depth buffer.
-BYTES_PER_PIXEL = 2 * 16 + 16 + 4 + 4 + 1 + 4 + 4
+#: Render targets per pixel: the RGBA32UI reference buffer and its RGBA8 edge texels, the diffuse
+#: layer (RGBA float), the 8-bit picture and highlight, the outline layer (float) and the depth
+#: buffer.
+BYTES_PER_PIXEL = 16 + 4 + 16 + 4 + 1 + 4 + 4
 MAX_BUFFER_BYTES = 3 * 2**30
 _STRIP_KEYS = ("ax", "ay", "bx", "by", "nx", "ny", "hw", "zig", "j", "links", "o", "z")
 #: Segment splats one reference-pass instance draws at most (reference.vert lists RUN + 1 points).
@@ -185,16 +188,15 @@ class GLRenderer:
                                                  fragment_shader=shader_source("reference.frag", {"RUN": RUN}))
         self.programs["strips"] = program("strips.vert", "strips.frag")
 
-        # The body and reference targets have a ring of PAD pixels round the image, drawn like the
+        # The reference and edge targets have a ring of PAD pixels round the image, drawn like the
         # rest, so the outline's Sobel reads its neighbours without a bounds test.
         padded = (self.width + 2 * PAD, self.height + 2 * PAD)
-        t = self.textures = {"body": target(4, size=padded), "reference": target(4, "u4", size=padded),
+        t = self.textures = {"reference": target(4, "u4", size=padded),
                              "edges": target(4, "f1", size=padded),
                              "highlight": target(1, "f1"), "composite": target(4, "f1"), "ink": target(1),
                              "diffuse": target(4)}
         self.depth = ctx.depth_renderbuffer(padded)  # "already drawn" for the reference pass
         self.fbos = {
-            "body": ctx.framebuffer([t["body"], t["reference"]], self.depth),
             "reference": ctx.framebuffer([t["reference"]], self.depth), "edges": ctx.framebuffer([t["edges"]]),
             "strips": ctx.framebuffer([t["highlight"]]), "composite": ctx.framebuffer([t["composite"]]),
             "outline": ctx.framebuffer([t["ink"]]), "diffuse": ctx.framebuffer([t["diffuse"]]),
@@ -321,7 +323,7 @@ class GLRenderer:
         cam = {"cam_x": tuple(rot[0]), "cam_y": tuple(rot[1]), "cam_z": tuple(rot[2]),
                "eye": tuple(np.asarray(camera.eye, np.float64)), "focal": tuple(np.asarray(camera.focal, np.float64)),
                "principal": tuple(principal), "viewport": (self.width, self.height)}
-        # The body and reference passes draw into the padded targets: the image moved by PAD.
+        # The body, reference and edge passes draw into the padded targets: the image moved by PAD.
         padded = {**cam, "principal": tuple(principal + PAD), "viewport": (self.width + 2 * PAD, self.height + 2 * PAD)}
         u, v, reach = head_footprint(camera, center, float(self.layout.head_radius))
         head = {"head_center": tuple(center), "head_radius": float(self.layout.head_radius),
@@ -334,7 +336,7 @@ class GLRenderer:
         ctx = self.ctx
         ctx.disable(moderngl.CULL_FACE | moderngl.BLEND)
         # Only these two are read outside the content rectangle (the strips' quads reach past
-        # it; the composite is the picture): the body pass writes the others wherever they are read.
+        # it; the composite is the picture): the body and edge passes write the others wherever they are read.
         self.fbos["strips"].clear()
         self.fbos["composite"].clear()
         # The body pass also starts the reference buffer and the depth test inside the rectangle.
@@ -342,7 +344,7 @@ class GLRenderer:
         ctx.depth_func = "1"  # always: write the rectangle's depth of 1
         self._bind(self.programs["body"], frame["padded"], rect=self._rect_uniform(PAD), **frame["head"],
                    light_direction=frame["light"], aa_px=AA_PX)
-        self.fbos["body"].use()
+        self.fbos["reference"].use()
         self.vaos["body"].render(moderngl.TRIANGLE_STRIP, vertices=4)
         ctx.disable(moderngl.DEPTH_TEST)
 
@@ -352,8 +354,7 @@ class GLRenderer:
         ctx = self.ctx
         ctx.enable(moderngl.DEPTH_TEST)
         ctx.depth_func = "<"  # billboards at depth 0.5: the first drawn at a pixel stays
-        self._bind(self.programs["reference"], frame["padded"], **frame["head"], cull=self.cull,
-                   textures={"body": self.textures["body"]})
+        self._bind(self.programs["reference"], frame["padded"], **frame["head"], cull=self.cull, aa_px=AA_PX)
         self.fbos["reference"].use()
         self.vaos["reference"].render(moderngl.TRIANGLE_STRIP, vertices=4, instances=n_runs)
         ctx.disable(moderngl.DEPTH_TEST)

@@ -8,7 +8,7 @@
 // before they are shaded.
 #include "common.glsl"
 #include "reference_buffer.glsl"
-uniform sampler2D body;  // (coverage, depth, N.L, 0)
+#include "head.glsl"
 flat in vec4 v_segment[RUN];
 flat in vec3 v_radius[RUN];
 flat in vec2 v_ndotl[RUN];
@@ -40,10 +40,10 @@ void main() {
     if (covered == 0u) discard;
     bool test_body = false;
     for (int j = 0; j < RUN; ++j) test_body = test_body || (((covered >> j) & 1u) != 0u && v_state[j] == 2);
-    vec4 b = test_body ? texelFetch(body, ivec2(gl_FragCoord.xy), 0) : vec4(0.0);
+    Head head = test_body ? cast_head(f) : Head(0.0, 0.0, vec3(0.0));
     int hit = -1;
     for (int j = RUN - 1; j >= 0; --j) {
-        bool hidden = v_state[j] == 2 && b.x > COVERAGE_CUT && v_depth[j] > b.y;
+        bool hidden = v_state[j] == 2 && head.coverage > COVERAGE_CUT && v_depth[j] > head.depth;
         hit = ((covered >> j) & 1u) != 0u && !hidden ? j : hit;
     }
     if (hit < 0) discard;
