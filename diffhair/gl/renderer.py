@@ -18,36 +18,31 @@ the whole image, and the reference pass draws nearest-in-order first behind an "
 depth test, so pixels no one sees are not shaded.
 
 Every program, buffer, texture and framebuffer is made once per renderer and reused; each frame
-uploads the particles in drawing order and the strip segments. The host side of a frame (drawing
-order, specular groups and links, strip geometry) is the same code the JAX renderer uses
-(:func:`diffhair.order.draw_order`, :mod:`diffhair.render.highlight`), so the two agree by
-construction where they can and are compared in the tests where they cannot.
+uploads the runs of splats in drawing order and the strip segments. The host side of a frame
+(:mod:`diffhair.gl.frame`) runs the code the JAX renderer runs (the drawing order,
+:func:`diffhair.order.draw_order`; the specular groups, links and strip geometry,
+:mod:`diffhair.render.highlight`), so the two agree by construction where they can and are
+compared in the tests where they cannot.
 """
 
 from __future__ import annotations
 
 import time
 import warnings
-from functools import partial
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from ..camera import Camera
 from ..errors import DiffhairError
 from ..model import HairLayout, HairParams, Particles, ShadingParams, particles, root_fade, segment_ends
 from ..order import draw_order
-from ..constants import COVERAGE_CUT, ID_STEP, NEAR, STRIP_DEPTH_TOLERANCE, max_groups
-from ..render.highlight import link_groups, specular_groups, strip_segments
-from ..render.pipeline import Layers, Sharpness
+from ..constants import COVERAGE_CUT, ID_STEP, STRIP_DEPTH_TOLERANCE, max_groups
+from ..render.pipeline import Layers
 from .context import shader_source, shared_context
+from .frame import AA_PX, OUTLINE_SOFTNESS, RUN, _RUN_FLOATS, _frame_inputs, content_rect, head_footprint, splat_runs
 from .textures import RAMP_TEXELS, ramp_texture_data
 
-#: The JAX renderer's hard settings, which the GL pipeline reproduces (and two of them as host
-#: floats: a JAX scalar in numpy arithmetic would turn it into JAX calls).
-HARD = Sharpness.hard()
-AA_PX, OUTLINE_SOFTNESS = float(HARD.aa_px), float(HARD.outline)
 #: The ring round the reference and edge targets (reference_buffer.glsl's PAD).
 PAD = 1
 #: Render targets per pixel: the RGBA32UI reference buffer and its RGBA8 edge texels, the diffuse
@@ -55,95 +50,8 @@ PAD = 1
 #: buffer.
 BYTES_PER_PIXEL = 16 + 4 + 16 + 4 + 1 + 4 + 4
 MAX_BUFFER_BYTES = 3 * 2**30
-_STRIP_KEYS = ("ax", "ay", "bx", "by", "nx", "ny", "hw", "zig", "j", "links", "o", "z")
-#: Segment splats one reference-pass instance draws at most (reference.vert lists RUN + 1 points).
-RUN = 4
-#: Per run: its RUN + 1 particles (position, width) and their N.L, each splat's root fade, and the
-#: strand, the run's length and its direction.
-_RUN_FLOATS = 4 * (RUN + 1) + (RUN + 1) + RUN + 3
-
-
-@partial(jax.jit, static_argnums=3)
-def _frame_inputs(layout: HairLayout, parts: Particles, shading: ShadingParams, max_groups: int,
-                  camera: Camera):
-    """The highlight strips' segments (pixels) for one view and light, and the groups dropped."""
-    groups = specular_groups(layout, parts, shading, HARD.specular, max_groups)
-    links = link_groups(layout, groups, shading.link_distance)
-    items, _, _ = strip_segments(groups, links, camera, shading, HARD.aa_px)
-    segments = jnp.stack([items[k] for k in _STRIP_KEYS], axis=1)
-    return segments, groups.dropped
-
 
 _particles = jax.jit(particles)
-
-
-def content_rect(camera: Camera, positions: np.ndarray, widths: np.ndarray, head_center, head_radius: float,
-                 margin: float = 2.0) -> tuple[int, int, int, int]:
-    """The pixel box (x0, y0, x1, y1; image rows down) that holds every billboard and the head's
-    outline, grown by the Sobel kernel's reach; the whole image when something is behind the eye.
-    The head is bounded by its bounding cube's corners: all in front of the eye, the convex hull
-    of their projections holds the sphere's."""
-    rot, eye = np.asarray(camera.rotation, np.float64), np.asarray(camera.eye, np.float64)
-    focal, principal = np.asarray(camera.focal, np.float64), np.asarray(camera.principal, np.float64)
-    cube = np.asarray(head_center, np.float64) + head_radius * np.array(
-        [[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], np.float64)
-    points = np.concatenate([np.asarray(positions, np.float64), cube]) - eye
-    pc = points @ rot.T
-    z = pc[:, 2]
-    if np.any(z <= NEAR):
-        return 0, 0, camera.width, camera.height
-    uv = pc[:, :2] / z[:, None] * focal + principal
-    reach = np.concatenate([0.5 * np.asarray(widths, np.float64) * np.sqrt(focal[0] * focal[1]) / z[:-8] + 0.5,
-                            np.zeros(8)]) + AA_PX + margin
-    lo = np.floor((uv - reach[:, None]).min(axis=0))
-    hi = np.ceil((uv + reach[:, None]).max(axis=0))
-    x0, y0 = np.clip(lo, 0, [camera.width, camera.height]).astype(int)
-    x1, y1 = np.clip(hi, 0, [camera.width, camera.height]).astype(int)
-    return int(x0), int(y0), int(max(x1, x0)), int(max(y1, y0))
-
-
-def head_footprint(camera: Camera, head_center, head_radius: float) -> tuple[float, float, float]:
-    """Where the head sphere can be in the image: its centre's projection (pixels) and a reach
-    beyond which no pixel sees it. A point c + e of the sphere (|e| <= r, depth >= c.z - r)
-    projects within f r / (c.z - r) (1 + |c.xy| / c.z) of c's projection; the silhouette's
-    anti-aliasing and a pixel more are added. Unbounded when the eye is at or in the head."""
-    rot, eye = np.asarray(camera.rotation, np.float64), np.asarray(camera.eye, np.float64)
-    focal, principal = np.asarray(camera.focal, np.float64), np.asarray(camera.principal, np.float64)
-    hc = rot @ (np.asarray(head_center, np.float64) - eye)
-    near = hc[2] - head_radius
-    if near <= NEAR:
-        return 0.0, 0.0, 1e30
-    uv = hc[:2] / hc[2] * focal + principal
-    reach = focal.max() * head_radius / near * (1.0 + np.hypot(*hc[:2]) / hc[2]) + AA_PX + 1.0
-    return float(uv[0]), float(uv[1]), float(reach)
-
-
-def splat_runs(starts: np.ndarray, ends: np.ndarray, longest: int):
-    """Cut the segment splats, in drawing order (splat k runs from particle ``starts[k]`` to
-    ``ends[k]``), into runs of at most ``longest`` that follow one another along a strand: each
-    splat ends where the next one starts (a run drawn root to tip), or starts where the next one
-    ends (drawn tip to root: reversed). Returns each run's splats (m, RUN; the last repeated past
-    its length), its RUN + 1 particles from one end to the other (splat j of a run joins
-    particles j and j + 1, the last repeated past its end), its length and whether it is
-    reversed."""
-    n = len(starts)
-    link = np.where(ends[:-1] == starts[1:], 1, np.where(ends[1:] == starts[:-1], 2, 0))  # k -> k + 1
-    cut = np.ones(n, bool)  # a new chain starts here: no link to the splat before, or another kind
-    cut[1:] = link == 0
-    cut[2:] |= (link[:-1] != 0) & (link[:-1] != link[1:])
-    chain_start = np.nonzero(cut)[0]
-    place = np.arange(n) - chain_start[np.cumsum(cut) - 1]
-    first = np.nonzero(place % longest == 0)[0]
-    count = np.diff(np.append(first, n))
-    reverse = np.zeros(len(first), bool)
-    multi = count > 1
-    reverse[multi] = link[first[multi]] == 2
-    last = first + count - 1
-    k = np.minimum(first[:, None] + np.arange(RUN + 1), last[:, None])
-    along = np.where(reverse[:, None], ends[k], starts[k])
-    end = np.where(reverse, starts[last], ends[last])
-    points = np.where(np.arange(RUN + 1) < count[:, None], along, end[:, None])
-    return starts[k[:, :RUN]], points, count, reverse
 
 
 class GLRenderer:
@@ -263,17 +171,10 @@ class GLRenderer:
         start = time.perf_counter()
         # Nearest in drawing order first: the depth test keeps the first fragment at each pixel.
         order = draw_order(layout, pos, np.asarray(camera.eye))[::-1]
-        ndotl = normals @ np.asarray(shading.light_direction, np.float32)
-        splats, points, count, reverse = splat_runs(order, self._next[order], self.run)
-        inst = np.empty((len(count), _RUN_FLOATS), np.float32)
-        n_points = RUN + 1
-        inst[:, :4 * n_points] = np.concatenate([pos[points], widths[points][..., None]], axis=-1).reshape(-1, 4 * n_points)
-        inst[:, 4 * n_points:5 * n_points] = ndotl[points]
-        inst[:, 5 * n_points:5 * n_points + RUN] = self._fade[splats]
-        inst[:, -3], inst[:, -2], inst[:, -1] = self._strand[splats[:, 0]], count, reverse
-        self.particle_buffer.write(inst.tobytes())
+        runs = self._run_instances(order, pos, widths, normals @ np.asarray(shading.light_direction, np.float32))
+        self.particle_buffer.write(runs.tobytes())
         host += time.perf_counter() - start
-        self._draw_reference(frame, len(count))
+        self._draw_reference(frame, len(runs))
 
         start = time.perf_counter()
         segments = np.asarray(segments, np.float32)
@@ -286,10 +187,22 @@ class GLRenderer:
         self._set_shading(shading)
         host += time.perf_counter() - start
         self._draw_strips_and_composite(frame, shading, len(segments))
-        self.last_stats = {"particles": len(order), "runs": len(count), "strip_segments": len(segments),
+        self.last_stats = {"particles": len(order), "runs": len(runs), "strip_segments": len(segments),
                            "dropped_groups": int(dropped), "host_s": host, "content_rect": self._rect}
         self._shading = shading
         return self.read() if read else None
+
+    def _run_instances(self, order: np.ndarray, pos: np.ndarray, widths: np.ndarray, ndotl: np.ndarray) -> np.ndarray:
+        """The reference pass's instances, one row a run of splats (``order`` nearest first):
+        reference.vert's inputs in their order."""
+        splats, points, count, reverse = splat_runs(order, self._next[order], self.run)
+        inst = np.empty((len(count), _RUN_FLOATS), np.float32)
+        n_points = RUN + 1
+        inst[:, :4 * n_points] = np.concatenate([pos[points], widths[points][..., None]], axis=-1).reshape(-1, 4 * n_points)
+        inst[:, 4 * n_points:5 * n_points] = ndotl[points]
+        inst[:, 5 * n_points:5 * n_points + RUN] = self._fade[splats]
+        inst[:, -3], inst[:, -2], inst[:, -1] = self._strand[splats[:, 0]], count, reverse
+        return inst
 
     def _host_arrays(self, parts: Particles) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Positions, widths and normals of the particles on the host (kept while they are the same)."""

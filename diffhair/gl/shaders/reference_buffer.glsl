@@ -1,13 +1,12 @@
-// The reference buffer (paper 3.2), one RGBA32UI texel a pixel, so the outline's Sobel reads one
-// texel per neighbour:
+// The reference buffer (paper 3.2), one RGBA32UI texel a pixel, all that a pixel shows:
 //   x  the topmost strand: its index + 1 (low 16 bits; 0 = none) and its root fade g(t)
 //      (high 16 bits, unorm)
 //   y  N.L of the hair, or of the body where no hair is (float bits)
 //   z  camera depth of the hair (float bits)
 //   w  hair coverage (low 16 bits) and visible body coverage (high 16 bits), unorm
-// A cleared texel (all zero) reads as "nothing here". Beside it, an RGBA8 "edge" texel holds what
-// the outline's Sobel reads of each neighbour (llvmpipe fetches 8-bit texels about twice as fast
-// as 32-bit integer ones):
+// A cleared texel (all zero) reads as "nothing here". From it the edge pass makes an RGBA8 "edge"
+// texel, what the outline's Sobel reads of each neighbour (llvmpipe fetches 8-bit texels about
+// twice as fast as 32-bit integer ones):
 //   r, g  the topmost strand's index + 1 (low and high byte; 0 = none: hair coverage is 1 where
 //         there is a strand, the GL reference pass being hard)
 //   b     its root fade                a  visible body coverage
