@@ -91,3 +91,14 @@ def test_the_look_sheets_example(tmp_path):
         assert (sheet[..., :3].min(axis=-1) < 200).mean() > 0.02, scene  # the GL and JAX cells drawn
     sweep = json.loads((tmp_path / "threshold.json").read_text())["after"]
     assert sweep["max |grad - fd|"] < 0.1 * sweep["max |fd|"], sweep  # the highlight's gradient is right
+
+
+@pytest.mark.examples
+def test_the_bench_comparison_example_pairs_this_tree_with_a_revision():
+    """``examples/bench_compare.py``: HEAD exported and benchmarked in turn with this tree, the
+    warm-up pair dropped; the same code gives ratios near 1 (this VM drifts by a third)."""
+    said = json.loads(_example("bench_compare.py", "HEAD", "--only", "gl", "--pairs", "2", "--json"))
+    assert said["revision"] == "HEAD" and said["pairs"] == 1
+    fps = said["figures"]["gl_fps"]
+    assert fps["better"] == "higher" and fps["this"] > 0 and fps["revision"] > 0
+    assert 0.5 < fps["ratio"] < 2.0
