@@ -22,6 +22,7 @@ in vec4 ndotl_a;        // N.L at points 0-3
 in float ndotl_b;       // N.L at point 4
 in vec4 fades;          // the root fade g(t) of each splat's particle
 in vec3 run;            // the strand's index, the splats in the run, reversed (0 or 1)
+// Per splat of the run, flat: 12 components, 49 with v_count for RUN = 4 (GL 3.3 guarantees 60).
 flat out vec4 v_segment[RUN];  // start and axis, pixels
 flat out vec3 v_radius[RUN];   // radius at the start, its change along the axis, 1 / |axis|^2 (0: no axis)
 flat out vec2 v_ndotl[RUN];    // N.L at the start and its change along the axis
