@@ -80,6 +80,10 @@ def main() -> None:
     here = Path(diffhair.__file__).resolve().parent.parent
     if not (here / ".git").exists():
         parser.error(f"{here} is not a git checkout: run this from a clone of diffhair")
+    known = subprocess.run(["git", "-C", str(here), "rev-parse", "--verify", "--quiet", f"{args.rev}^{{commit}}"],
+                           capture_output=True)
+    if known.returncode != 0:
+        parser.error(f"{args.rev!r} is not a commit of {here}")
     extra = ["--only", args.only] if args.only else []
     with tempfile.TemporaryDirectory(prefix="diffhair-compare-") as tmp:
         other = export_revision(here, args.rev, Path(tmp))
