@@ -22,7 +22,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
+from scipy import ndimage, sparse
+from scipy.sparse import csgraph
 from skimage import color, filters, morphology, segmentation, transform
 
 from .metrics import boundary, iou
@@ -50,6 +51,11 @@ BODY_MATCH = 6.0
 AGREE = 0.85
 #: A boundary pixel is on an edge where the drawing's colour gradient exceeds this (Lab per px).
 EDGE = 6.0
+#: Cut into pieces along its lines and colour steps over this, the grown hair shows what other
+#: things of the drawing (clothes, the face) it took.
+CUT = 3.0
+#: Grown hair on more than this share of the border ring is a background of the hair's shade.
+BORDER_HAIR = 0.6
 
 
 @dataclass
@@ -110,7 +116,7 @@ def class_distance(mean: np.ndarray, colours: np.ndarray, shaded: bool = True) -
     return np.min(np.linalg.norm(_weighted(mean)[:, None] - samples[None], axis=-1), axis=1)
 
 
-def colour_classes(lab: np.ndarray, band: np.ndarray, box) -> dict:
+def colour_classes(lab: np.ndarray, band: np.ndarray, box, border_hair: bool = True) -> dict:
     """The hair's colours (the band's main colours that are not the face's), the face's (the
     cheeks' main colours) and the background's (the border's, except hair running off it)."""
     h, w = lab.shape[:2]
@@ -120,13 +126,10 @@ def colour_classes(lab: np.ndarray, band: np.ndarray, box) -> dict:
     not_face = class_distance(hair, face) > 5.0
     if not_face.any():
         hair = hair[not_face]
-    ring = np.zeros((h, w), bool)
-    r = max(2, round(0.02 * max(h, w)))
-    ring[:r] = ring[-r:] = True
-    ring[:, :r] = ring[:, -r:] = True
-    back = main_colours(lab[ring], 0.05)
+    back = main_colours(lab[border_ring(h, w)], 0.05)
     # The hair's own colours on the border are hair running off the drawing.
-    back = back[class_distance(back, hair, shaded=False) > 8.0]
+    if border_hair:
+        back = back[class_distance(back, hair, shaded=False) > 8.0]
     return {"hair": hair, "face": face, "background": back}
 
 
@@ -197,7 +200,6 @@ def _segment_color(rgb: np.ndarray, box):
     strokes = thin_dark(lab, 2)
     clean = _fill_from_regions(lab, strokes)
     band = seed_band(box, h, w)
-    classes = colour_classes(clean, band & ~strokes, box)
     labels, mean, pairs, on_line = _superpixels(clean, strokes)
     n = len(mean)
     count = np.bincount(labels.ravel(), minlength=n)
@@ -205,24 +207,94 @@ def _segment_color(rgb: np.ndarray, box):
     def share(where):
         return np.bincount(labels[where].ravel(), minlength=n) / np.maximum(count, 1)
 
-    # Below the face only the hair's own colours (hair behind the neck), not its shades: a dark
-    # collar is a shade of black hair.
-    own_colour = class_distance(mean, classes["hair"], shaded=False) < BODY_MATCH
-    classes["allowed"] = (share(below_face(box, (h, w))) < 0.5) | own_colour
-    hair = grow(mean, pairs, on_line, share(band) > 0.5, classes)
-    gap = max(2, round(JUMP * (box[2] - box[0])))
-    for _ in range(ROUNDS):
-        # The hair's colours as grown so far (shades the band did not show), and hair an
-        # accessory (a headset, a ribbon) cuts off: hair-coloured regions just across a gap.
-        grown = main_colours(clean[hair[labels] & ~strokes], MODEL_SHARE / 2)
-        classes["hair"] = np.concatenate([classes["hair"], grown])
-        near = ndimage.binary_dilation(hair[labels], iterations=gap)
-        hair = grow(mean, pairs, on_line, hair | (share(near) > 0), classes)
-    # Enclosed by hair and of a hair colour: a highlight the growing stepped round (a clip, a
-    # ribbon or a face framed by hair is not of a hair colour).
-    holes = ndimage.binary_fill_holes(hair[labels]) & ~hair[labels]
-    hair |= (share(holes) > 0.5) & hair_like(mean, classes) & classes["allowed"]
+    def grown(classes):
+        # Below the face only the hair's own colours (hair behind the neck), not its shades: a
+        # dark collar is a shade of black hair.
+        own_colour = class_distance(mean, classes["hair"], shaded=False) < BODY_MATCH
+        classes["allowed"] = (share(below_face(box, (h, w))) < 0.5) | own_colour
+        hair = grow(mean, pairs, on_line, share(band) > 0.5, classes)
+        gap = max(2, round(JUMP * (box[2] - box[0])))
+        for _ in range(ROUNDS):
+            # The hair's colours as grown so far (shades the band did not show), and hair an
+            # accessory (a headset, a ribbon) cuts off: hair-coloured regions just across a gap.
+            more = main_colours(clean[hair[labels] & ~strokes], MODEL_SHARE / 2)
+            classes["hair"] = np.concatenate([classes["hair"], more])
+            near = ndimage.binary_dilation(hair[labels], iterations=gap)
+            hair = grow(mean, pairs, on_line, hair | (share(near) > 0), classes)
+        # Enclosed by hair and of a hair colour: a highlight the growing stepped round (a clip,
+        # a ribbon or a face framed by hair is not of a hair colour).
+        holes = ndimage.binary_fill_holes(hair[labels]) & ~hair[labels]
+        hair |= (share(holes) > 0.5) & hair_like(mean, classes) & classes["allowed"]
+        # The clothes: pieces that reach the chest and lie all but wholly below the chin. The
+        # face: pieces that reach the lower middle of the face and lie mostly in its box
+        # (hair of the skin's colour grows into it by small steps).
+        piece = pieces(pairs, on_line, mean, hair)
+        below_chin = share(np.mgrid[0:h, 0:w][0] >= box[3])
+        worn = not_hair(piece, count, share(chest(box, (h, w))) > 0.3, below_chin, 0.95)
+        face = not_hair(piece, count, share(_probe_mask(box, h, w)) > 0.5, share(_box_mask(box, h, w)), 0.6)
+        return hair & ~worn & ~face
+
+    classes = colour_classes(clean, band & ~strokes, box)
+    hair = grown(classes)
+    ring = border_ring(h, w)
+    if hair[labels][ring].mean() > BORDER_HAIR:
+        # Hair round most of the border is a background of a shade of the hair's colour (black
+        # hair on a dark ground) that the background's colours left out as hair running off
+        # the drawing: grown again with the border's colours kept as the background's.
+        classes = colour_classes(clean, band & ~strokes, box, border_hair=False)
+        hair = grown(classes)
     return hair[labels], band, classes, classes["allowed"][labels]
+
+
+def pieces(pairs, on_line, mean, hair) -> np.ndarray:
+    """The grown hair cut along its drawn lines and its colour steps over CUT: each hair
+    superpixel's piece (-1 off the hair). Hair is cut into locks and shading bands; a piece
+    that another thing of the drawing took is cut off from the hair there."""
+    wm = _weighted(mean)
+    step = np.linalg.norm(wm[pairs[:, 0]] - wm[pairs[:, 1]], axis=1)
+    inside = hair[pairs[:, 0]] & hair[pairs[:, 1]] & (step < CUT) & (on_line <= 0.5)
+    n = len(mean)
+    graph = sparse.coo_matrix((np.ones(inside.sum()), (pairs[inside, 0], pairs[inside, 1])), shape=(n, n))
+    return np.where(hair, csgraph.connected_components(graph, directed=False)[1], -1)
+
+
+def not_hair(piece, count, touching, inside, most: float) -> np.ndarray:
+    """Superpixels of the pieces that reach the superpixels ``touching`` and have more than
+    ``most`` of their area in ``inside`` (per superpixel, the share of it there)."""
+    out = np.zeros(len(piece), bool)
+    for p in np.unique(piece[touching & (piece >= 0)]):
+        members = piece == p
+        if (inside[members] * count[members]).sum() > most * count[members].sum():
+            out |= members
+    return out
+
+
+def border_ring(h: int, w: int) -> np.ndarray:
+    """A ring along the drawing's border, 2 % of its longer side wide."""
+    ring = np.zeros((h, w), bool)
+    r = max(2, round(0.02 * max(h, w)))
+    ring[:r] = ring[-r:] = True
+    ring[:, :r] = ring[:, -r:] = True
+    return ring
+
+
+def _probe_mask(box, h: int, w: int) -> np.ndarray:
+    m = np.zeros((h, w), bool)
+    m[_face_probe(box, h, w)] = True
+    return m
+
+
+def _box_mask(box, h: int, w: int) -> np.ndarray:
+    yy, xx = np.mgrid[0:h, 0:w]
+    return (xx + 0.5 >= box[0]) & (xx + 0.5 < box[2]) & (yy + 0.5 >= box[1]) & (yy + 0.5 < box[3])
+
+
+def chest(box, shape) -> np.ndarray:
+    """A narrow column under the neck: the chest, seldom covered by hair in a portrait."""
+    x0, y0, x1, y1 = box
+    f = x1 - x0
+    yy, xx = np.mgrid[0:shape[0], 0:shape[1]]
+    return (yy > y1 + 0.5 * f) & (yy < y1 + 1.0 * f) & (np.abs(xx + 0.5 - 0.5 * (x0 + x1)) < 0.1 * f)
 
 
 def refine_rim(mask: np.ndarray, rgb: np.ndarray, classes: dict, allowed: np.ndarray, width: int) -> np.ndarray:
