@@ -56,6 +56,8 @@ EDGE = 6.0
 CUT = 3.0
 #: Grown hair on more than this share of the border ring is a background of the hair's shade.
 BORDER_HAIR = 0.6
+#: A shade of the hair's colours on less than this share of the border is hair running off it.
+SHADE_ON_BORDER = 0.1
 
 
 @dataclass
@@ -126,10 +128,16 @@ def colour_classes(lab: np.ndarray, band: np.ndarray, box, border_hair: bool = T
     not_face = class_distance(hair, face) > 5.0
     if not_face.any():
         hair = hair[not_face]
-    back = main_colours(lab[border_ring(h, w)], 0.05)
-    # The hair's own colours on the border are hair running off the drawing.
-    if border_hair:
-        back = back[class_distance(back, hair, shaded=False) > 8.0]
+    on_border = lab[border_ring(h, w)]
+    back = main_colours(on_border, 0.05)
+    if border_hair and len(back):
+        # The hair's own colours on the border are hair running off the drawing, and so are
+        # its shades where they take only a little of the border (a lock's shadow band).
+        nearest = np.argmin(np.linalg.norm(on_border[:, None] - back[None], axis=-1), axis=1)
+        taken = np.bincount(nearest, minlength=len(back)) / len(on_border)
+        own = class_distance(back, hair, shaded=False) < 8.0
+        shade = (class_distance(back, hair) < 8.0) & (taken < SHADE_ON_BORDER)
+        back = back[~own & ~shade]
     return {"hair": hair, "face": face, "background": back}
 
 
