@@ -352,8 +352,10 @@ def _segment_lines(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray]:
     in_face = np.zeros(n + 1, bool)
     if face and not on_rim[face]:  # a face open to the border is the background: no face then
         in_face = share(ndimage.binary_fill_holes(ndimage.binary_dilation(regions == face, iterations=3))) > 0.9
+    # The clothes: regions that reach the chest and lie all but wholly below the chin.
+    worn = (share(chest(box, (h, w))) > 0) & (share(np.mgrid[0:h, 0:w][0] >= y1) > 0.95)
     hair = ~((np.arange(n + 1) == on_rim.argmax()) | in_face | (share(below_face(box, (h, w))) > 0.5)
-             | (count < 2e-4 * h * w) | (count > 0.4 * h * w))
+             | worn | (count < 2e-4 * h * w) | (count > 0.4 * h * w))
     hair[0] = False
     # Regions across a line from each other are neighbours.
     pairs = _adjacent_pairs(segmentation.expand_labels(regions, distance=3))
