@@ -8,7 +8,10 @@ learnt. From there the hair is grown over the drawing's regions:
     drawing without them -> seeds in the band above the face -> grow to neighbouring
     superpixels that continue the hair's colour (a small step from the one it grows from, and
     near one of the hair's colours up to its shading) -> holes of a hair colour filled
-    (highlights), line pixels given to the nearest region, so boundaries fall mid-line.
+    (highlights) -> the grown hair cut into pieces along its lines and colour steps, and the
+    pieces that are the clothes (at the chest, below the chin) or the face (at the lower face,
+    inside its box) taken out -> line pixels given to the nearest region, so boundaries fall
+    mid-line.
 
 Line art has no colours: the hair is the regions the lines enclose (gaps closed) that touch the
 band, and the regions beside them that lie round and above the face rather than below it.

@@ -75,6 +75,21 @@ def test_segments_generated_illustrations():
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("seed, kind, what", [
+    (41, "color", "black clothes cut off from black hair by a faint step"),
+    (78, "color", "black hair on a dark ground"),
+    (92, "color", "the shadow band of twin tails running off the drawing"),
+    (55, "color", "hair of the skin's colour running into the face"),
+    (0, "lines", "the clothes' region beside twin tails"),
+])
+def test_tells_hair_from_what_touches_it(seed, kind, what):
+    """Each of these drawings lost its hair, or took something else for it, before the rules
+    that tell them apart (0.42, 0.19, 0.56, 0.69 and 0.33 IoU then)."""
+    d = generate(seed, 512, kind)
+    assert iou(segment(d.rgb, d.face_box, kind).hair, d.hair) > (0.75 if kind == "color" else 0.55), what
+
+
+@pytest.mark.slow
 def test_segments_generated_line_art():
     scores = [iou(segment(d.rgb, d.face_box, "lines").hair, d.hair)
               for d in (generate(s, 384, "lines") for s in (0, 2, 5))]
