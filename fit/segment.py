@@ -13,8 +13,8 @@ learnt. From there the hair is grown over the drawing's regions:
     inside its box) taken out -> line pixels given to the nearest region, so boundaries fall
     mid-line.
 
-Line art has no colours: the hair is the regions the lines enclose (gaps closed) that touch the
-band, and the regions beside them that lie round and above the face rather than below it.
+Line art has no colours: ``segment_lines.py`` finds its hair from the regions the lines enclose.
+The places these priors read (the band, the chest, the border) are in ``portrait.py``.
 
 A segmentation says how sure it is: the share of its boundary that lies on a strong edge of the
 drawing (a boundary through flat colour was guessed, not seen).
@@ -30,12 +30,12 @@ from scipy.sparse import csgraph
 from skimage import color, filters, morphology, segmentation, transform
 
 from .metrics import boundary, iou
+from .portrait import below_chin, below_face, border_ring, chest, face_box, lower_face, seed_band
+from .segment_lines import segment_lines
 from .target import HAIR, HIGHLIGHT, _classify_color, _face_probe, _fill_from_regions, palette_clusters
 
 #: Longer side the segmentation works at (masks are returned at the drawing's size).
 WORK_SIDE = 256
-#: Seeds: the band round the top of the face box, as fractions of the box's width.
-BAND_ABOVE, BAND_BELOW, BAND_HALF_WIDTH = 0.12, 0.1, 0.25
 #: A hair colour takes at least this share of the band.
 MODEL_SHARE = 0.12
 #: Growing: a superpixel continues the hair if its colour is within STEP of the one it grows
@@ -45,9 +45,7 @@ STEP, MODEL, L_WEIGHT = 14.0, 22.0, 0.45
 #: Hair cut off by an accessory is taken across a gap of up to this share of the face's width.
 JUMP = 0.1
 ROUNDS = 1
-#: Below the chin by BODY_DROP face widths, within BODY_HALF_WIDTH of the centre line, is the body.
-BODY_DROP, BODY_HALF_WIDTH = 0.15, 0.3
-#: ... where only colours this close to one of the hair's count as hair.
+#: Below the face (``portrait.below_face``) only colours this close to one of the hair's count as hair.
 BODY_MATCH = 6.0
 #: Where the palette's hair and the grown hair overlap by this IoU, the drawing is flat cel and
 #: the palette's (exact at the lines) is taken.
@@ -81,16 +79,6 @@ def thin_dark(lab: np.ndarray, radius: int) -> np.ndarray:
     L = lab[..., 0]
     closed = morphology.closing(L, morphology.disk(radius))
     return (closed - L > 12) & (L < 0.8 * closed)
-
-
-def seed_band(box, h: int, w: int) -> np.ndarray:
-    """Pixels of the band round the top of the face box (the forehead, under the fringe)."""
-    x0, y0, x1, y1 = box
-    f = x1 - x0
-    cx = 0.5 * (x0 + x1)
-    yy, xx = np.mgrid[0:h, 0:w]
-    return ((yy >= y0 - BAND_ABOVE * f) & (yy <= y0 + BAND_BELOW * f)
-            & (np.abs(xx + 0.5 - cx) <= BAND_HALF_WIDTH * f))
 
 
 def main_colours(pix: np.ndarray, share: float) -> np.ndarray:
@@ -131,7 +119,7 @@ def colour_classes(lab: np.ndarray, band: np.ndarray, box, border_hair: bool = T
     not_face = class_distance(hair, face) > 5.0
     if not_face.any():
         hair = hair[not_face]
-    on_border = lab[border_ring(h, w)]
+    on_border = lab[border_ring((h, w))]
     back = main_colours(on_border, 0.05)
     if border_hair and len(back):
         # The hair's own colours on the border are hair running off the drawing, and so are
@@ -195,22 +183,12 @@ def hair_like(mean: np.ndarray, classes: dict) -> np.ndarray:
     return (d_hair < MODEL) & (d_hair < other)
 
 
-def below_face(box, shape) -> np.ndarray:
-    """The neck and chest: below the chin, within BODY_HALF_WIDTH face widths of the face's
-    centre line (widening downwards), where anime hair seldom is and dark clothes often are."""
-    x0, y0, x1, y1 = box
-    f = x1 - x0
-    yy, xx = np.mgrid[0:shape[0], 0:shape[1]]
-    depth = (yy + 0.5 - (y1 + BODY_DROP * f)) / f
-    return (depth > 0) & (np.abs(xx + 0.5 - 0.5 * (x0 + x1)) < f * (BODY_HALF_WIDTH + 0.2 * depth))
-
-
 def _segment_color(rgb: np.ndarray, box):
     h, w = rgb.shape[:2]
     lab = color.rgb2lab(filters.gaussian(rgb, sigma=0.7, channel_axis=-1))
     strokes = thin_dark(lab, 2)
     clean = _fill_from_regions(lab, strokes)
-    band = seed_band(box, h, w)
+    band = seed_band(box, (h, w))
     labels, mean, pairs, on_line = _superpixels(clean, strokes)
     n = len(mean)
     count = np.bincount(labels.ravel(), minlength=n)
@@ -240,14 +218,13 @@ def _segment_color(rgb: np.ndarray, box):
         # face: pieces that reach the lower middle of the face and lie mostly in its box
         # (hair of the skin's colour grows into it by small steps).
         piece = pieces(pairs, on_line, mean, hair)
-        below_chin = share(np.mgrid[0:h, 0:w][0] >= box[3])
-        worn = not_hair(piece, count, share(chest(box, (h, w))) > 0.3, below_chin, 0.95)
-        face = not_hair(piece, count, share(_probe_mask(box, h, w)) > 0.5, share(_box_mask(box, h, w)), 0.6)
+        worn = not_hair(piece, count, share(chest(box, (h, w))) > 0.3, share(below_chin(box, (h, w))), 0.95)
+        face = not_hair(piece, count, share(lower_face(box, (h, w))) > 0.5, share(face_box(box, (h, w))), 0.6)
         return hair & ~worn & ~face
 
     classes = colour_classes(clean, band & ~strokes, box)
     hair = grown(classes)
-    ring = border_ring(h, w)
+    ring = border_ring((h, w))
     if hair[labels][ring].mean() > BORDER_HAIR:
         # Hair round most of the border is a background of a shade of the hair's colour (black
         # hair on a dark ground) that the background's colours left out as hair running off
@@ -280,34 +257,6 @@ def not_hair(piece, count, touching, inside, most: float) -> np.ndarray:
     return out
 
 
-def border_ring(h: int, w: int) -> np.ndarray:
-    """A ring along the drawing's border, 2 % of its longer side wide."""
-    ring = np.zeros((h, w), bool)
-    r = max(2, round(0.02 * max(h, w)))
-    ring[:r] = ring[-r:] = True
-    ring[:, :r] = ring[:, -r:] = True
-    return ring
-
-
-def _probe_mask(box, h: int, w: int) -> np.ndarray:
-    m = np.zeros((h, w), bool)
-    m[_face_probe(box, h, w)] = True
-    return m
-
-
-def _box_mask(box, h: int, w: int) -> np.ndarray:
-    yy, xx = np.mgrid[0:h, 0:w]
-    return (xx + 0.5 >= box[0]) & (xx + 0.5 < box[2]) & (yy + 0.5 >= box[1]) & (yy + 0.5 < box[3])
-
-
-def chest(box, shape) -> np.ndarray:
-    """A narrow column under the neck: the chest, seldom covered by hair in a portrait."""
-    x0, y0, x1, y1 = box
-    f = x1 - x0
-    yy, xx = np.mgrid[0:shape[0], 0:shape[1]]
-    return (yy > y1 + 0.5 * f) & (yy < y1 + 1.0 * f) & (np.abs(xx + 0.5 - 0.5 * (x0 + x1)) < 0.1 * f)
-
-
 def refine_rim(mask: np.ndarray, rgb: np.ndarray, classes: dict, allowed: np.ndarray, width: int) -> np.ndarray:
     """Superpixels are coarse at the boundary: within ``width`` pixels of it each pixel goes by
     its own colour, and a line's pixels (with their anti-aliased fringe) by the nearest pixel
@@ -320,63 +269,6 @@ def refine_rim(mask: np.ndarray, rgb: np.ndarray, classes: dict, allowed: np.nda
     mask[own] = hair_like(lab[own], classes) & allowed[own]
     mask = ndimage.binary_opening(mask, iterations=1) | (mask & ~rim)
     return _fill_from_regions(mask, lined)
-
-
-def _adjacent_pairs(labels: np.ndarray) -> np.ndarray:
-    """Pairs of different labels that touch (4-neighbourhood), each once."""
-    a = np.concatenate([labels[:, :-1].ravel(), labels[:-1].ravel()])
-    b = np.concatenate([labels[:, 1:].ravel(), labels[1:].ravel()])
-    cut = a != b
-    return np.unique(np.sort(np.stack([a[cut], b[cut]], 1), axis=1), axis=0)
-
-
-def _segment_lines(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray]:
-    """Line art: the regions the lines enclose (gaps of a pixel closed), grown from those in the
-    band over neighbouring regions (across a line), except the background (the region most on
-    the border), the face and what it encloses (eyes, mouth), the body, and specks."""
-    h, w = rgb.shape[:2]
-    lum = color.rgb2gray(rgb)
-    band = seed_band(box, h, w)
-    if lum.max() - lum.min() < 0.1:
-        return np.zeros((h, w), bool), band
-    ink = ndimage.binary_closing(lum < filters.threshold_otsu(lum), structure=morphology.disk(1))
-    regions, n = ndimage.label(~ink)
-    count = np.bincount(regions.ravel(), minlength=n + 1).astype(float)
-
-    def share(where):
-        return np.bincount(regions[where].ravel(), minlength=n + 1) / np.maximum(count, 1)
-
-    rim = np.zeros((h, w), bool)
-    rim[0] = rim[-1] = rim[:, 0] = rim[:, -1] = True
-    on_rim = np.bincount(regions[rim].ravel(), minlength=n + 1)
-    on_rim[0] = 0
-    x0, y0, x1, y1 = box
-    face = regions[int(np.clip(y0 + 0.7 * (y1 - y0), 0, h - 1)), int(np.clip(0.5 * (x0 + x1), 0, w - 1))]
-    in_face = np.zeros(n + 1, bool)
-    if face and not on_rim[face]:  # a face open to the border is the background: no face then
-        in_face = share(ndimage.binary_fill_holes(ndimage.binary_dilation(regions == face, iterations=3))) > 0.9
-    # The clothes: regions that reach the chest and lie all but wholly below the chin.
-    worn = (share(chest(box, (h, w))) > 0) & (share(np.mgrid[0:h, 0:w][0] >= y1) > 0.95)
-    hair = ~((np.arange(n + 1) == on_rim.argmax()) | in_face | (share(below_face(box, (h, w))) > 0.5)
-             | worn | (count < 2e-4 * h * w) | (count > 0.4 * h * w))
-    hair[0] = False
-    # Regions across a line from each other are neighbours.
-    pairs = _adjacent_pairs(segmentation.expand_labels(regions, distance=3))
-    neighbours = [[] for _ in range(n + 1)]
-    for a, b in pairs:
-        neighbours[a].append(b)
-        neighbours[b].append(a)
-    grown = hair & (share(band) > 0)
-    todo = list(np.nonzero(grown)[0])
-    while todo:
-        a = todo.pop()
-        for b in neighbours[a]:
-            if hair[b] and not grown[b]:
-                grown[b] = True
-                todo.append(b)
-    mask = grown[regions]
-    # Lines and specks (hatching, gaps) go to the nearest region.
-    return _fill_from_regions(mask, (regions == 0) | (count[regions] < 2e-4 * h * w)), band
 
 
 def boundary_confidence(hair: np.ndarray, rgb: np.ndarray) -> float:
@@ -415,5 +307,5 @@ def segment(rgb: np.ndarray, head_box, mode: str = "color") -> Segmentation:
         if iou(flat, hair) > AGREE:
             hair = flat
     else:
-        hair, band = _segment_lines(small, box)
+        hair, band = segment_lines(small, box)
     return Segmentation(hair, tuple(float(v) for v in head_box), boundary_confidence(hair, rgb), up(band))

@@ -1,0 +1,74 @@
+"""Finding the hair in line art (``segment --mode lines``).
+
+Line art has no colours: the hair is the regions the lines enclose (gaps closed) that touch the
+band above the face, and the regions beside them that lie round and above the face rather than
+below it (the places in ``portrait.py``). It works at the drawing's full resolution: downscaled,
+thin lines break and regions run together.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage
+from skimage import color, filters, morphology, segmentation
+
+from .portrait import below_chin, below_face, chest, seed_band
+from .target import _fill_from_regions
+
+
+def _adjacent_pairs(labels: np.ndarray) -> np.ndarray:
+    """Pairs of different labels that touch (4-neighbourhood), each once."""
+    a = np.concatenate([labels[:, :-1].ravel(), labels[:-1].ravel()])
+    b = np.concatenate([labels[:, 1:].ravel(), labels[1:].ravel()])
+    cut = a != b
+    return np.unique(np.sort(np.stack([a[cut], b[cut]], 1), axis=1), axis=0)
+
+
+def segment_lines(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray]:
+    """The hair mask of line art (float RGB, the face box in pixels) and the seed band: the
+    regions the lines enclose (gaps of a pixel closed), grown from those in the band over
+    neighbouring regions (across a line), except the background (the region most on the border),
+    the face and what it encloses (eyes, mouth), the body, and specks."""
+    h, w = rgb.shape[:2]
+    lum = color.rgb2gray(rgb)
+    band = seed_band(box, (h, w))
+    if lum.max() - lum.min() < 0.1:
+        return np.zeros((h, w), bool), band
+    ink = ndimage.binary_closing(lum < filters.threshold_otsu(lum), structure=morphology.disk(1))
+    regions, n = ndimage.label(~ink)
+    count = np.bincount(regions.ravel(), minlength=n + 1).astype(float)
+
+    def share(where):
+        return np.bincount(regions[where].ravel(), minlength=n + 1) / np.maximum(count, 1)
+
+    rim = np.zeros((h, w), bool)
+    rim[0] = rim[-1] = rim[:, 0] = rim[:, -1] = True
+    on_rim = np.bincount(regions[rim].ravel(), minlength=n + 1)
+    on_rim[0] = 0
+    x0, y0, x1, y1 = box
+    face = regions[int(np.clip(y0 + 0.7 * (y1 - y0), 0, h - 1)), int(np.clip(0.5 * (x0 + x1), 0, w - 1))]
+    in_face = np.zeros(n + 1, bool)
+    if face and not on_rim[face]:  # a face open to the border is the background: no face then
+        in_face = share(ndimage.binary_fill_holes(ndimage.binary_dilation(regions == face, iterations=3))) > 0.9
+    # The clothes: regions that reach the chest and lie all but wholly below the chin.
+    worn = (share(chest(box, (h, w))) > 0) & (share(below_chin(box, (h, w))) > 0.95)
+    hair = ~((np.arange(n + 1) == on_rim.argmax()) | in_face | (share(below_face(box, (h, w))) > 0.5)
+             | worn | (count < 2e-4 * h * w) | (count > 0.4 * h * w))
+    hair[0] = False
+    # Regions across a line from each other are neighbours.
+    pairs = _adjacent_pairs(segmentation.expand_labels(regions, distance=3))
+    neighbours = [[] for _ in range(n + 1)]
+    for a, b in pairs:
+        neighbours[a].append(b)
+        neighbours[b].append(a)
+    grown = hair & (share(band) > 0)
+    todo = list(np.nonzero(grown)[0])
+    while todo:
+        a = todo.pop()
+        for b in neighbours[a]:
+            if hair[b] and not grown[b]:
+                grown[b] = True
+                todo.append(b)
+    mask = grown[regions]
+    # Lines and specks (hatching, gaps) go to the nearest region.
+    return _fill_from_regions(mask, (regions == 0) | (count[regions] < 2e-4 * h * w)), band
