@@ -6,7 +6,8 @@ prints, per seed, the hair IoU with the true face box, the face box found withou
 the true box) and the hair IoU from that found box, then means and minima; the sheet shows the
 worst drawings first. Seeds below 1000 are for tuning; 1000 to 1059 were a first held-out range,
 looked at once and since used to choose what to work on; 2000 and up are reported
-(docs/fitting.md), and a new range is due whenever one has been looked at to tune.
+(docs/fitting.md: 2000-2059, and 4000-4059 run once before and after the change of
+2026-12-17), and a new range is due whenever one has been looked at to tune.
 """
 
 from __future__ import annotations
