@@ -26,8 +26,6 @@ EYE_SPACING, EYES_TO_CHIN = 0.42, 0.45
 MIN_FACE_SHARE = 0.004
 #: The wider of the two closings that cut eyes off the fringe, as a share of the region's width.
 GAP_SHARE = 0.04
-#: Line art: the ring of an eye is closed over gaps of this many pixels.
-EYE_CLOSE = 3
 
 
 @dataclass
@@ -78,19 +76,14 @@ def _eye_pair(holes: np.ndarray, width: float):
     return (left, right), best_score / width ** 2
 
 
-def _eyes(region: np.ndarray, gap: int, width: int, lines: bool = False):
+def _eyes(region: np.ndarray, gap: int, width: int):
     """The eye pair of a region (see _eye_pair) with holes closed off by ``gap`` pixels, and the
     filled region; None where none is found or the region is not a face's size for those eyes."""
     pad = np.pad(region, gap)
     closed = ndimage.binary_closing(pad, morphology.disk(gap))[gap:-gap, gap:-gap]
     filled = ndimage.binary_fill_holes(closed | region)
-    holes = filled & ~region
-    if lines:
-        # An eye drawn as a ring open at the bottom is a hole of ink only (its inside is the
-        # face's): the ring closed and filled is the eye.
-        holes = ndimage.binary_fill_holes(ndimage.binary_closing(holes, morphology.disk(EYE_CLOSE)))
     # Opened: the bridge of a pair of glasses does not join the eyes into one hole.
-    holes = ndimage.binary_opening(holes, morphology.disk(min(gap, 3)))
+    holes = ndimage.binary_opening(filled & ~region, morphology.disk(min(gap, 3)))
     lab, m = ndimage.label(holes)
     sizes = np.bincount(lab.ravel(), minlength=m + 1)
     # Eyes are holes of a few hundredths of the face, not the specks of a texture.
@@ -131,7 +124,7 @@ def find_face(rgb: np.ndarray, mode: str = "color") -> Face | None:
         # An eye touching the fringe or a lock is not a hole of the region: a closing of a few
         # pixels, then of a few hundredths of the region's width, cuts it off.
         for gap in sorted({small, max(small, round(GAP_SHARE * width))}):
-            found = _eyes(region, gap, width, mode == "lines")
+            found = _eyes(region, gap, width)
             if found is not None:
                 break
         if found is None:

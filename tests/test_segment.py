@@ -106,16 +106,6 @@ def test_finds_the_face_from_its_eyes():
     assert find_face(_rgb(DRAWINGS / "bob.png")) is None
 
 
-def test_finds_the_face_of_line_art_whose_eyes_are_open_rings():
-    """Eyes drawn as rings open at the bottom leave holes of ink only; closed, they are found."""
-    for seed in (1, 2, 5):
-        d = generate(seed, 512, "lines")
-        face = find_face(d.rgb, "lines")
-        assert face is not None and box_iou(face.box, d.face_box) > 0.8, seed
-        assert abs(face.tilt_deg - d.traits["tilt_deg"]) < 3
-    assert find_face(_rgb(DRAWINGS / "bob.lines.png"), "lines") is None
-
-
 def test_segment_cli_writes_the_mask_and_the_sheet(tmp_path, capsys):
     out, sheet = tmp_path / "mask.png", tmp_path / "sheet.png"
     assert main(["segment", str(DRAWINGS / "bob.png"), "--out", str(out), "--sheet", str(sheet),
