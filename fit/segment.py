@@ -152,14 +152,19 @@ def _superpixels(lab: np.ndarray, strokes: np.ndarray):
     return labels, mean, np.stack([keys // n, keys % n], 1), on_line
 
 
+def pair_steps(mean: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """The lightness-weighted colour step between the superpixels of each adjacent pair."""
+    wm = _weighted(mean)
+    return np.linalg.norm(wm[pairs[:, 0]] - wm[pairs[:, 1]], axis=1)
+
+
 def grow(mean: np.ndarray, pairs: np.ndarray, on_line: np.ndarray, seeds: np.ndarray, classes: dict) -> np.ndarray:
     """Superpixels reached from ``seeds`` through ones whose colour is nearest a shade of the
     hair's (and within MODEL of it): between neighbours by a small colour step (under STEP), or
     across a line."""
     n = len(mean)
     candidate = hair_like(mean, classes) & classes.get("allowed", True)
-    wm = _weighted(mean)
-    step = np.linalg.norm(wm[pairs[:, 0]] - wm[pairs[:, 1]], axis=1)
+    step = pair_steps(mean, pairs)
     neighbours = [[] for _ in range(n)]
     for a, b in pairs[(step < STEP) | (on_line > 0.5)]:
         neighbours[a].append(b)
@@ -196,12 +201,17 @@ def _segment_color(rgb: np.ndarray, box):
     def share(where):
         return np.bincount(labels[where].ravel(), minlength=n) / np.maximum(count, 1)
 
+    shape = (h, w)
+    off_body, seeds = share(below_face(box, shape)) < 0.5, share(band) > 0.5
+    at_chest, under_chin = share(chest(box, shape)) > 0.3, share(below_chin(box, shape))
+    at_lower_face, in_face_box = share(lower_face(box, shape)) > 0.5, share(face_box(box, shape))
+
     def grown(classes):
         # Below the face only the hair's own colours (hair behind the neck), not its shades: a
         # dark collar is a shade of black hair.
         own_colour = class_distance(mean, classes["hair"], shaded=False) < BODY_MATCH
-        classes["allowed"] = (share(below_face(box, (h, w))) < 0.5) | own_colour
-        hair = grow(mean, pairs, on_line, share(band) > 0.5, classes)
+        classes["allowed"] = off_body | own_colour
+        hair = grow(mean, pairs, on_line, seeds, classes)
         gap = max(2, round(JUMP * (box[2] - box[0])))
         for _ in range(ROUNDS):
             # The hair's colours as grown so far (shades the band did not show), and hair an
@@ -218,14 +228,13 @@ def _segment_color(rgb: np.ndarray, box):
         # face: pieces that reach the lower middle of the face and lie mostly in its box
         # (hair of the skin's colour grows into it by small steps).
         piece = pieces(pairs, on_line, mean, hair)
-        worn = not_hair(piece, count, share(chest(box, (h, w))) > 0.3, share(below_chin(box, (h, w))), 0.95)
-        face = not_hair(piece, count, share(lower_face(box, (h, w))) > 0.5, share(face_box(box, (h, w))), 0.6)
+        worn = not_hair(piece, count, at_chest, under_chin, 0.95)
+        face = not_hair(piece, count, at_lower_face, in_face_box, 0.6)
         return hair & ~worn & ~face
 
     classes = colour_classes(clean, band & ~strokes, box)
     hair = grown(classes)
-    ring = border_ring((h, w))
-    if hair[labels][ring].mean() > BORDER_HAIR:
+    if hair[labels][border_ring(shape)].mean() > BORDER_HAIR:
         # Hair round most of the border is a background of a shade of the hair's colour (black
         # hair on a dark ground) that the background's colours left out as hair running off
         # the drawing: grown again with the border's colours kept as the background's.
@@ -238,9 +247,7 @@ def pieces(pairs, on_line, mean, hair) -> np.ndarray:
     """The grown hair cut along its drawn lines and its colour steps over CUT: each hair
     superpixel's piece (-1 off the hair). Hair is cut into locks and shading bands; a piece
     that another thing of the drawing took is cut off from the hair there."""
-    wm = _weighted(mean)
-    step = np.linalg.norm(wm[pairs[:, 0]] - wm[pairs[:, 1]], axis=1)
-    inside = hair[pairs[:, 0]] & hair[pairs[:, 1]] & (step < CUT) & (on_line <= 0.5)
+    inside = hair[pairs[:, 0]] & hair[pairs[:, 1]] & (pair_steps(mean, pairs) < CUT) & (on_line <= 0.5)
     n = len(mean)
     graph = sparse.coo_matrix((np.ones(inside.sum()), (pairs[inside, 0], pairs[inside, 1])), shape=(n, n))
     return np.where(hair, csgraph.connected_components(graph, directed=False)[1], -1)
