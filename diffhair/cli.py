@@ -93,6 +93,22 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--template", default="auto", help="initial template, or auto to try each (default)")
     f.add_argument("--init", metavar="STYLE.json", help="start from this style file instead of a template")
 
+    fb = sub.add_parser("fit-batch", help="fit every drawing of a manifest (CSV, JSON Lines) or a folder")
+    fb.add_argument("manifest", metavar="MANIFEST",
+                    help="a .csv (header row) or .jsonl file, a drawing a row: path (relative to the manifest's "
+                         "folder) and optionally head_box, mode, hair_mask, template, seed; or a folder of drawings")
+    fb.add_argument("--out", required=True, metavar="DIR", help="output folder: DIR/NAME/ per drawing, as fit "
+                    "writes, and DIR/summary.csv, summary.png, index.html")
+    fb.add_argument("--workers", type=int, default=1, help="fits at once (default 1): local processes, or Ray actors")
+    fb.add_argument("--ray", metavar="auto|ADDRESS",
+                    help="run on Ray: auto starts a local runtime, ADDRESS joins a cluster (pip install 'diffhair[ray]')")
+    fb.add_argument("--mode", choices=("color", "lines"), default="color", help="default for rows without a mode")
+    fb.add_argument("--template", default="auto", help="default for rows without a template (default auto)")
+    fb.add_argument("--head", choices=("face", "cranium"), default="face", help="every fit's head (see fit --head)")
+    fb.add_argument("--steps", type=int, default=150, help="Adam steps a fit (default 150)")
+    fb.add_argument("--size", type=int, default=256, help="working resolution, longer side (default 256)")
+    fb.add_argument("--seed", type=int, default=0, help="default for rows without a seed")
+
     g = sub.add_parser("segment", help="find the hair in a drawing: write the mask a fit starts from")
     g.add_argument("drawing", metavar="DRAWING", help=DRAWING_HELP)
     g.add_argument("--out", required=True, metavar="MASK.png", help="the hair mask (8-bit grey, white = hair)")
@@ -180,7 +196,7 @@ def _run(args) -> int:
         import numpy  # noqa: F401
 
         stop.check()
-        if args.command in ("fit", "demo", "eval", "render", "animate", "view", "bench"):
+        if args.command in ("fit", "fit-batch", "demo", "eval", "render", "animate", "view", "bench"):
             from .runtime import keep_freed_memory, use_compile_cache
 
             keep_freed_memory()
@@ -188,7 +204,7 @@ def _run(args) -> int:
                 use_compile_cache()
         return {"templates": _templates, "render": _render, "bench": _bench, "fit": _fit, "demo": _demo,
                 "animate": _animate, "view": _view, "export": _export, "segment": _segment,
-                "eval": _eval}[args.command](args)
+                "eval": _eval, "fit-batch": _fit_batch}[args.command](args)
     except DiffhairError as e:
         print(f"diffhair: error: {e}", file=sys.stderr)
         return 2
@@ -233,6 +249,18 @@ def _fit(args, drawing=None, head_box=None) -> int:
         print(f"diffhair: {e}", file=sys.stderr)
         return 130
     return 0
+
+
+def _fit_batch(args) -> int:
+    from .fit.batch import BatchInterrupted, BatchOptions, run_batch
+
+    options = BatchOptions(mode=args.mode, template=args.template, steps=args.steps, size=args.size, seed=args.seed,
+                           head=args.head)
+    try:
+        rows = run_batch(args.manifest, args.out, options, workers=args.workers, ray=args.ray)
+    except BatchInterrupted:
+        return 130
+    return 0 if all(r["status"] == "done" for r in rows) else 1
 
 
 def _segment(args) -> int:

@@ -81,3 +81,60 @@ def release_compiled_near_map_limit(share: float = 0.5) -> bool:
     jax.clear_caches()
     gc.collect()
     return True
+
+
+def reset_peak_memory() -> None:
+    """Start the process's peak resident memory (Linux's VmHWM) afresh, so that
+    :func:`peak_memory_mb` tells the peak of what follows, not of all the process did before
+    (a batch worker's earlier fits). Elsewhere nothing changes."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+    except OSError:
+        pass
+
+
+def peak_memory_mb() -> float:
+    """The process's peak resident memory in MB: since :func:`reset_peak_memory` where it was
+    called (Linux), else since the process started."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return round(int(line.split()[1]) / 1024, 1)
+    except (OSError, ValueError, IndexError):
+        pass
+    import resource
+    import sys
+
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KB on Linux, bytes on macOS
+    return round(peak / (1 << 20 if sys.platform == "darwin" else 1 << 10), 1)
+
+
+class CompileClock:
+    """The seconds JAX spends tracing, lowering and compiling (reads of the compile cache
+    included) from :meth:`start` on, summed from jax.monitoring's duration events."""
+
+    EVENTS = frozenset(("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/jaxpr_to_mlir_module_duration",
+                        "/jax/core/compile/backend_compile_duration"))
+    _total = 0.0  # every such event of the process since the first clock started
+    _listening = False
+
+    def __init__(self, base: float):
+        self.base = base
+
+    @classmethod
+    def start(cls) -> "CompileClock":
+        if not cls._listening:
+            import jax.monitoring
+
+            def listen(event: str, seconds: float, **_) -> None:
+                if event in cls.EVENTS:
+                    cls._total += seconds
+
+            jax.monitoring.register_event_duration_secs_listener(listen)
+            cls._listening = True
+        return cls(cls._total)
+
+    def seconds(self) -> float:
+        return round(CompileClock._total - self.base, 3)

@@ -81,3 +81,15 @@ def stop_on_signals(final: bool = False):
         for s, h in previous.items():
             signal.signal(s, signal.SIG_IGN if final and _requested else h)
         _requested = False
+
+
+def requested() -> bool:
+    """Whether a stop was asked for (and the work should end at its next chance)."""
+    return _requested
+
+
+def request() -> None:
+    """Ask for a stop from within the process (another thread, a callback): the work raises
+    KeyboardInterrupt at its next :func:`check`, as it would after Ctrl-C."""
+    global _requested
+    _requested = True

@@ -24,6 +24,7 @@ from diffhair.errors import DiffhairError
 from diffhair.runtime import release_compiled_near_map_limit
 from diffhair.templates import TEMPLATES
 
+from . import report
 from .drawings import generate, save
 from .head import HEADS
 from .metrics import chamfer, iou, silhouette_chamfer
@@ -135,9 +136,6 @@ def table(rows: list[dict], summary: dict, options: EvalOptions) -> str:
 def contact_sheet(rows: list[dict], cell: int = 192) -> np.ndarray:
     """Worst fit first, one row a drawing: the drawing, the fitted render, and the hair masks
     (green both, red drawn but not fitted, blue fitted but not drawn), captioned."""
-    from PIL import Image, ImageDraw
-    from skimage.transform import resize
-
     strips = []
     for r in sorted(rows, key=lambda r: r["hair_iou"]):
         rgb, fitted, truth, render = r["_sheet"]
@@ -145,13 +143,8 @@ def contact_sheet(rows: list[dict], cell: int = 192) -> np.ndarray:
         over[fitted & truth] = (0.3, 0.75, 0.35)
         over[truth & ~fitted] = (0.95, 0.15, 0.1)
         over[fitted & ~truth] = (0.15, 0.3, 0.95)
-        panels = [resize(p, (cell, cell, 3), order=1, anti_aliasing=True) for p in (rgb, render, over)]
-        strip = np.concatenate(panels, axis=1)
-        img = Image.fromarray(np.round(255 * np.clip(strip, 0, 1)).astype(np.uint8))
-        ImageDraw.Draw(img).text((4, 4), f"seed {r['seed']}  IoU {r['hair_iou']:.3f}  {r['status']}", fill=(0, 0, 0))
-        strips.append(np.asarray(img, np.float64) / 255.0)
-    gap = np.ones((4, strips[0].shape[1], 3))
-    return np.concatenate([x for s in strips for x in (s, gap)][:-1], axis=0)
+        strips.append(([rgb, render, over], f"seed {r['seed']}  IoU {r['hair_iou']:.3f}  {r['status']}"))
+    return report.contact_sheet(strips, cell)
 
 
 def run_eval(options: EvalOptions, out: Path, progress: bool | None = None, log=print) -> dict:

@@ -62,6 +62,25 @@ def segment_sheet(rgb: np.ndarray, hair: np.ndarray, head_box) -> np.ndarray:
     return np.concatenate([rgb, gap, overlay, gap, np.repeat(hair[..., None].astype(float), 3, 2)], axis=1)
 
 
+def contact_sheet(rows: list[tuple[list[np.ndarray], str]], cell: int = 192) -> np.ndarray:
+    """One strip a row, top to bottom: its panels (RGB in [0, 1], any size) side by side, each
+    scaled to ``cell`` pixels high, and its caption at the top left."""
+    from PIL import Image, ImageDraw
+    from skimage.transform import resize
+
+    strips = []
+    for panels, caption in rows:
+        strip = np.concatenate([resize(p, (cell, max(1, round(cell * p.shape[1] / p.shape[0])), 3), order=1,
+                                       anti_aliasing=True) for p in panels], axis=1)
+        img = Image.fromarray(np.round(255 * np.clip(strip, 0, 1)).astype(np.uint8))
+        ImageDraw.Draw(img).text((4, 4), caption, fill=(0, 0, 0))
+        strips.append(np.asarray(img, np.float64) / 255.0)
+    width = max(s.shape[1] for s in strips)
+    strips = [np.pad(s, ((0, 0), (0, width - s.shape[1]), (0, 0)), constant_values=1.0) for s in strips]
+    gap = np.ones((4, width, 3))
+    return np.concatenate([x for s in strips for x in (s, gap)][:-1], axis=0)
+
+
 def loss_plot(history: dict, path: Path) -> None:
     """Loss curves per term (log scale) against the step."""
     import matplotlib

@@ -31,6 +31,7 @@ from diffhair.errors import DiffhairError
 from diffhair.io import atomic_write_bytes
 from diffhair.model import build, model_sizes, pad_model, particles_jit, to_style
 from diffhair.order import draw_order
+from diffhair.runtime import CompileClock, peak_memory_mb
 from diffhair.render.pipeline import Renderer, RenderConfig, Sharpness, _larger, overflow
 from diffhair.render.tiles import TileGrid
 from diffhair.style import Style, save_style, style_to_dict
@@ -78,6 +79,19 @@ class FitOptions:
     hair_mask: str | None = None  # a user's hair mask (PNG, white = hair) instead of the segmentation's
     hair_layers: tuple[str, ...] = ()  # names of the hair layers of a PSD/ORA drawing (default: by name)
     head: str = "face"  # face: the head sphere fills the face box; cranium: fit/head.py's skull and tilt
+
+    def check(self) -> None:
+        """DiffhairError, naming the option, for a value no fit takes."""
+        if self.mode not in ("color", "lines"):
+            raise DiffhairError(f"--mode {self.mode}: expected color or lines")
+        if self.steps < 1 or self.steps > 100_000:
+            raise DiffhairError(f"--steps {self.steps}: expected 1 to 100000")
+        if not 32 <= self.size <= 2048:
+            raise DiffhairError(f"--size {self.size}: expected 32 to 2048 working pixels")
+        if self.template != "auto" and self.template not in TEMPLATES:
+            raise DiffhairError(f"--template {self.template}: expected auto or one of {', '.join(TEMPLATES)}")
+        if not 0 <= self.seed < 2**32:
+            raise DiffhairError(f"--seed {self.seed}: expected 0 to {2**32 - 1}")
 
     def fingerprint(self, drawing: bytes) -> dict:
         # Not ``steps``: a fit resumes with more steps than it was started with (fit/run.py's
@@ -240,19 +254,11 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
     ``log`` receives the few lines a fit prints."""
     options = options or FitOptions()
     t_start = time.perf_counter()
+    compiles = CompileClock.start()
     stop.check()  # a stop noted while an earlier fit of a batch wrote its outputs (report.py)
     out = Path(out)
     drawing = Path(drawing)
-    if options.mode not in ("color", "lines"):
-        raise DiffhairError(f"--mode {options.mode}: expected color or lines")
-    if options.steps < 1 or options.steps > 100_000:
-        raise DiffhairError(f"--steps {options.steps}: expected 1 to 100000")
-    if not 32 <= options.size <= 2048:
-        raise DiffhairError(f"--size {options.size}: expected 32 to 2048 working pixels")
-    if options.template != "auto" and options.template not in TEMPLATES:
-        raise DiffhairError(f"--template {options.template}: expected auto or one of {', '.join(TEMPLATES)}")
-    if not 0 <= options.seed < 2**32:
-        raise DiffhairError(f"--seed {options.seed}: expected 0 to {2**32 - 1}")
+    options.check()
     src = open_source(drawing, options.mode, options.head_box, options.hair_mask, list(options.hair_layers) or None,
                       ANALYSIS_SIDE, log)
     full = src.full_size
@@ -360,7 +366,7 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
         style = to_style(cand.style, cand.layout, hair, shading)
         stop.check()
         result = _finish(out, target, cand, style, hair, shading, history, {"trim": trimmed, "refine": refine}, options,
-                         clock, config, src)
+                         clock, config, src, fingerprint, compiles)
     except KeyboardInterrupt:
         raise FitInterrupted(out) from None
     log(f"fitted {cand.name} in {result.report['seconds']:.1f} s: hair IoU {result.report['hair_iou']:.3f}, "
@@ -476,7 +482,8 @@ def _output_camera(target: Target, style: Style):
 
 
 def _finish(out: Path, target: Target, cand: Candidate, style: Style, hair, shading, history, steps: dict,
-            options: FitOptions, clock: "_Clock", config: RenderConfig, src: Source) -> FitResult:
+            options: FitOptions, clock: "_Clock", config: RenderConfig, src: Source, fingerprint: dict,
+            compiles: CompileClock) -> FitResult:
     """Render at the drawing's size, score, and write every output (``steps``: the reports of
     the steps after Adam, by name)."""
     w, h = target.size
@@ -494,6 +501,8 @@ def _finish(out: Path, target: Target, cand: Candidate, style: Style, hair, shad
         **metrics,
         "seconds": time.perf_counter() - clock.start,
         "timings_s": clock.laps,
+        "compile_s": compiles.seconds(),  # of the seconds: tracing, lowering, compiling, compile-cache reads
+        "peak_memory_mb": peak_memory_mb(),  # the process's peak resident memory (diffhair.runtime)
         "steps": len(history),
         "template": cand.name,
         "mode": target.mode,
@@ -513,8 +522,8 @@ def _finish(out: Path, target: Target, cand: Candidate, style: Style, hair, shad
             "length_ratio": [float(x) for x in _range(geo["length"][real] / np.maximum(base["length"][real], 1e-9))],
             "turning_change_rad": [float(x) for x in _range(geo["turning"][real] - base["turning"][real])],
         },
-        "options": {k: v for k, v in options.fingerprint(b"").items() if k not in ("drawing",)} | {
-            "steps": options.steps},
+        "options": {k: v for k, v in fingerprint.items() if k != "drawing"} | {"steps": options.steps},
+        "drawing_sha256": fingerprint["drawing"],
         "loss_history": {k: [float(hh[k]) for hh in history] for k in ("total",) + TERMS},
     }
     report.write_outputs(out, target, style, layers, rep, src.full_size)
@@ -580,6 +589,15 @@ def _save_checkpoint(out: Path, cand: Candidate, history: list, step: int, finge
     buf = io.BytesIO()
     np.savez(buf, meta=np.frombuffer(json.dumps(meta).encode(), np.uint8), **arrays)
     atomic_write_bytes(out / CHECKPOINT, buf.getvalue())
+
+
+def resumable(path: Path, options: FitOptions, fingerprint: dict) -> bool:
+    """Whether ``fit(..., resume=True)`` would continue the checkpoint at ``path`` (one of this
+    very fit, under this code, that these options' steps continue)."""
+    try:
+        return _load_checkpoint(path, fingerprint, options.steps) is not None
+    except DiffhairError:
+        return False
 
 
 def _load_checkpoint(path: Path, fingerprint: dict, steps: int) -> dict | None:
