@@ -102,6 +102,8 @@ def _parser() -> argparse.ArgumentParser:
     fb.add_argument("--workers", type=int, default=1, help="fits at once (default 1): local processes, or Ray actors")
     fb.add_argument("--ray", metavar="auto|ADDRESS",
                     help="run on Ray: auto starts a local runtime, ADDRESS joins a cluster (pip install 'diffhair[ray]')")
+    fb.add_argument("--gpus-per-worker", type=float, default=0.0, metavar="G",
+                    help="with --ray: the GPUs each worker asks Ray for (default 0: fit on the CPU)")
     fb.add_argument("--mode", choices=("color", "lines"), default="color", help="default for rows without a mode")
     fb.add_argument("--template", default="auto", help="default for rows without a template (default auto)")
     fb.add_argument("--head", choices=("face", "cranium"), default="face", help="every fit's head (see fit --head)")
@@ -257,7 +259,8 @@ def _fit_batch(args) -> int:
     options = BatchOptions(mode=args.mode, template=args.template, steps=args.steps, size=args.size, seed=args.seed,
                            head=args.head)
     try:
-        rows = run_batch(args.manifest, args.out, options, workers=args.workers, ray=args.ray)
+        rows = run_batch(args.manifest, args.out, options, workers=args.workers, ray=args.ray,
+                         gpus_per_worker=args.gpus_per_worker)
     except BatchInterrupted:
         return 130
     return 0 if all(r["status"] == "done" for r in rows) else 1

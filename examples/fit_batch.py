@@ -1,40 +1,49 @@
-"""Fit a folder of drawings one after another; the compiled steps are shared, so every fit after
-the first one of a size is faster. Prints one line per drawing and writes OUT/NAME/.
+"""Fit a folder of drawings from Python with ``diffhair.fit.fit_many`` (the engine of
+``diffhair fit-batch``; docs/batch.md). Prints one line per drawing and writes OUT/NAME/.
 
     python examples/fit_batch.py [FOLDER] [--out out/batch] [--template NAME] [--steps N] [--size PX]
+                                 [--workers N]
 
-FOLDER defaults to docs/drawings (colour drawings only); the other options are those of
-``diffhair fit``, for every drawing.
+FOLDER defaults to docs/drawings (its drawings, not their masks or line-art versions); the bundled
+drawings are given their head boxes through a manifest, other folders are fitted as they are.
 """
 
 import argparse
+import csv
+import tempfile
 from pathlib import Path
 
-from diffhair.errors import DiffhairError
-from diffhair.fit import FitOptions, fit
-from diffhair.runtime import release_compiled_near_map_limit
+from diffhair.fit import BatchOptions, fit_many
 
 ROOT = Path(__file__).resolve().parents[1]
-#: Head boxes of the bundled drawings; other drawings use the default framing.
+#: Head boxes of the bundled drawings; other drawings have their face found.
 BOXES = {"bob": (151, 145, 361, 355), "long": (161, 120, 351, 310), "swept": (150, 140, 330, 320)}
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("folder", nargs="?", type=Path, default=ROOT / "docs" / "drawings")
 parser.add_argument("--out", type=Path, default=ROOT / "out" / "batch")
-parser.add_argument("--template", default=FitOptions.template,
+parser.add_argument("--template", default=BatchOptions.template,
                     help="start every fit from this template (default: the one that fits best)")
-parser.add_argument("--steps", type=int, default=FitOptions.steps)
-parser.add_argument("--size", type=int, default=FitOptions.size, help="working size, px")
+parser.add_argument("--steps", type=int, default=BatchOptions.steps)
+parser.add_argument("--size", type=int, default=BatchOptions.size, help="working size, px")
+parser.add_argument("--workers", type=int, default=1)
 args = parser.parse_args()
 
-for path in sorted(args.folder.iterdir()):
-    if path.suffix.lower() not in (".png", ".jpg", ".jpeg", ".webp") or path.stem.count(".") > 0:
-        continue  # masks and line-art versions are named NAME.kind.png
-    options = FitOptions(head_box=BOXES.get(path.stem), template=args.template, steps=args.steps, size=args.size)
-    try:
-        r = fit(path, args.out / path.stem, options, progress=False, log=lambda *_: None).report
-    except DiffhairError as e:
-        print(f"{path.name}: skipped ({e})")
-        continue
-    print(f"{path.name}: {r['template']}, hair IoU {r['hair_iou']:.3f}, {r['seconds']:.0f} s")
-    release_compiled_near_map_limit()  # each fit compiles hundreds of programs: see diffhair.runtime
+options = BatchOptions(template=args.template, steps=args.steps, size=args.size)
+with tempfile.TemporaryDirectory() as tmp:
+    # A manifest of the folder's drawings, with the head boxes known for them.
+    from diffhair.fit.manifest import read_manifest
+
+    manifest = Path(tmp) / "drawings.csv"
+    with open(manifest, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["path", "head_box"])
+        for job in read_manifest(args.folder):
+            box = BOXES.get(Path(job.path).stem)
+            w.writerow([job.path, ",".join(map(str, box)) if box else ""])
+    for row in fit_many(manifest, args.out, options, workers=args.workers, log=lambda *_: None):
+        name = Path(row["path"]).name
+        if row["status"] == "done":
+            print(f"{name}: {row['template']}, hair IoU {row['hair_iou']:.3f}, {row['seconds']:.0f} s")
+        else:
+            print(f"{name}: {row['status']} ({row['error']})")

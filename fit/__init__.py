@@ -1,7 +1,9 @@
 """diffhair.fit: fit a hairstyle to a drawing (SPEC 3). Installed from the repository's ``fit/``
 folder as ``diffhair.fit``; the core package never imports it."""
 
+from .batch import BatchInterrupted, BatchOptions, fit_many
 from .run import FitInterrupted, FitOptions, FitResult, fit
 from .target import Target, load_drawing, prepare_target
 
-__all__ = ["FitInterrupted", "FitOptions", "FitResult", "Target", "fit", "load_drawing", "prepare_target"]
+__all__ = ["BatchInterrupted", "BatchOptions", "FitInterrupted", "FitOptions", "FitResult", "Target", "fit", "fit_many",
+           "load_drawing", "prepare_target"]

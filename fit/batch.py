@@ -185,13 +185,14 @@ def report_row(job: Job, rep: dict) -> dict:
 
 
 def fit_many(jobs: list[Job] | str | Path, out: str | Path, options: BatchOptions | None = None, *,
-             workers: int = 1, ray: str | None = None, log=print) -> Iterator[dict]:
+             workers: int = 1, ray: str | None = None, gpus_per_worker: float = 0.0, log=print) -> Iterator[dict]:
     """Fit every drawing of ``jobs`` (a list, or a manifest or folder to read) into ``out/NAME``;
     yield each drawing's summary row as it is settled: first those an earlier run finished (or
     that fail before fitting), then the others as their fits end.
 
     ``workers``: processes (or Ray actors) fitting at once; ``ray``: None for local processes,
-    ``"auto"`` for a Ray runtime started here, or the address of a cluster to join. Stopping
+    ``"auto"`` for a Ray runtime started here, or the address of a cluster to join;
+    ``gpus_per_worker``: the GPUs each Ray worker asks for (0: it fits on the CPU). Stopping
     (KeyboardInterrupt) stops the fits under way, each writing its checkpoint, and raises
     :class:`BatchInterrupted` once every worker has ended."""
     from . import workers as local
@@ -201,6 +202,10 @@ def fit_many(jobs: list[Job] | str | Path, out: str | Path, options: BatchOption
         jobs = read_manifest(jobs)
     if not 1 <= workers <= 1024:
         raise DiffhairError(f"--workers {workers}: expected 1 to 1024")
+    if gpus_per_worker and ray is None:
+        raise DiffhairError("--gpus-per-worker: GPU workers are Ray's (give --ray auto or an address)")
+    if not 0 <= gpus_per_worker <= 64:
+        raise DiffhairError(f"--gpus-per-worker {gpus_per_worker}: expected 0 to 64")
     FitOptions(mode=options.mode, template=options.template, steps=options.steps, size=options.size,
                seed=options.seed, head=options.head).check()  # the defaults: once, for the whole batch
     out = Path(out)
@@ -214,7 +219,7 @@ def fit_many(jobs: list[Job] | str | Path, out: str | Path, options: BatchOption
     else:
         from .ray_workers import RayPool
 
-        pool = RayPool(workers, ray, out, log)
+        pool = RayPool(workers, ray, out, log, gpus_per_worker)
     yield from pool.run(tasks)
 
 
@@ -229,7 +234,8 @@ def _make_out(out: Path) -> None:
 
 
 def run_batch(manifest: str | Path, out: str | Path, options: BatchOptions, *, workers: int = 1,
-              ray: str | None = None, progress: bool | None = None, log=print) -> list[dict]:
+              ray: str | None = None, gpus_per_worker: float = 0.0, progress: bool | None = None,
+              log=print) -> list[dict]:
     """``diffhair fit-batch``: every fit, a progress bar, and the summary files; the rows in
     manifest order. A stop writes the summary of what was settled and raises BatchInterrupted."""
     import sys
@@ -244,14 +250,18 @@ def run_batch(manifest: str | Path, out: str | Path, options: BatchOptions, *, w
     show = sys.stderr.isatty() if progress is None else progress
     bar = tqdm(total=len(jobs), disable=not show, unit="drawing", dynamic_ncols=True)
     started = time.perf_counter()
+    batch = fit_many(jobs, out, options, workers=workers, ray=ray, gpus_per_worker=gpus_per_worker, log=log)
     try:
-        for row in fit_many(jobs, out, options, workers=workers, ray=ray, log=log):
-            rows[row["row"]] = row
-            bar.update(1)
-            done = sum(r["status"] == "done" for r in rows.values())
-            bar.set_postfix(done=done, failed=len(rows) - done, running=min(workers, len(jobs) - len(rows)))
-            if not show:
-                log(_progress_line(row, len(rows), len(jobs)))
+        try:
+            for row in batch:
+                rows[row["row"]] = row
+                bar.update(1)
+                done = sum(r["status"] == "done" for r in rows.values())
+                bar.set_postfix(done=done, failed=len(rows) - done, running=min(workers, len(jobs) - len(rows)))
+                if not show:
+                    log(_progress_line(row, len(rows), len(jobs)))
+        except KeyboardInterrupt:  # here, between rows: the workers are stopped where they wait
+            batch.throw(KeyboardInterrupt)
     except BatchInterrupted as e:
         bar.close()
         for row in e.rows:

@@ -114,8 +114,9 @@ def _write_back(folder: Path, files: dict) -> None:
 
 
 class RayPool:
-    def __init__(self, workers: int, address: str, out: Path, log=print):
+    def __init__(self, workers: int, address: str, out: Path, log=print, gpus_per_worker: float = 0.0):
         self.workers, self.address, self.out, self.log = workers, address, out, log
+        self.gpus = gpus_per_worker
 
     def run(self, tasks: list[Task]) -> Iterator[dict]:
         ray = _ray()
@@ -124,7 +125,11 @@ class RayPool:
         token_file = self.out / TOKEN
         token = uuid.uuid4().hex
         token_file.write_text(token)
-        actor_class = ray.remote(num_cpus=1, max_concurrency=2)(FitActor)
+        # On GPU workers: Ray gives each its own device (CUDA_VISIBLE_DEVICES), and JAX must not
+        # take 75 % of that device's memory up front (its default) when it shares it.
+        env = {"XLA_PYTHON_CLIENT_PREALLOCATE": "false", "JAX_PLATFORMS": ""} if self.gpus else {}
+        actor_class = ray.remote(num_cpus=1, num_gpus=self.gpus, max_concurrency=2,
+                                 runtime_env={"env_vars": env} if env else None)(FitActor)
         n = min(self.workers, len(tasks))
         actors = [actor_class.remote(cores_for(i, n) if local else None, str(token_file), token) for i in range(n)]
         busy: dict = {}  # ObjectRef -> (actor, task)
@@ -166,8 +171,9 @@ class RayPool:
 
     def _serve(self, ray, actor_class, actors, shared: dict, todo: deque, busy: dict, token) -> Iterator[dict]:
         idle = list(actors)
+        warm = False  # as fit/workers.py: one fit at a time until the first has filled the compile cache
         while todo or busy:
-            while idle and todo:
+            while idle and todo and (warm or not busy):
                 actor, task = idle.pop(), todo.popleft()
                 try:
                     inputs = None if shared[actor] else _inputs(task)
@@ -186,6 +192,7 @@ class RayPool:
                     actors.append(actor)
                     shared[actor] = ray.get(actor.sees_output.remote())
                 idle.append(actor)
+                warm = warm or row["status"] == "done"
                 yield row
 
     @staticmethod

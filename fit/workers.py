@@ -2,8 +2,10 @@
 
 Each worker is a fresh (spawned) Python process pinned to its share of the cores, so that two
 JAX runtimes do not each start a thread per core and fight for them; all share the persistent
-compile cache, so a program one worker compiled the others read. A worker keeps its compiled
-programs between drawings: only the first fit of each size pays for its compile.
+compile cache, so a program one worker compiled the others read: until the batch's first fit
+has ended, only one worker fits (the others would compile the very same programs at once). A
+worker keeps its compiled programs between drawings: only its first fit of each size pays for
+reading them, and only the batch's first of each size for compiling them.
 
 A stop (Ctrl-C, SIGTERM) reaches every worker as SIGTERM: each fit under way writes its
 checkpoint and reports itself interrupted, and the pool waits for them all before it returns,
@@ -97,9 +99,10 @@ class LocalPool:
             self._end(pool)
 
     def _serve(self, ctx, pool: list[_Worker], todo: deque) -> Iterator[dict]:
+        warm = False  # until a fit has ended, one worker at a time (the others would compile the same)
         while todo or any(w.task for w in pool):
             for w in pool:
-                if w.ready and w.task is None and todo:
+                if w.ready and w.task is None and todo and (warm or not any(x.task for x in pool)):
                     w.task = todo.popleft()
                     w.conn.send(w.task)
             ready = wait([w.conn for w in pool] + [w.process.sentinel for w in pool])
@@ -109,6 +112,7 @@ class LocalPool:
                 task = w.task
                 row = self._hear(w)
                 if row is not None:
+                    warm = warm or row["status"] == "done"
                     yield row
                 if w.process.is_alive() or w.conn.poll():
                     continue
