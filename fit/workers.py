@@ -23,6 +23,8 @@ from collections import deque
 from multiprocessing.connection import wait
 from typing import Iterator
 
+from diffhair.errors import DiffhairError
+
 from .batch import BatchInterrupted, Task, failed_row, run_task, worker_environment
 
 #: Seconds the workers get, after a stop, to write their checkpoints before they are killed.
@@ -74,6 +76,21 @@ class _Worker:
         self.index = index
         self.task: Task | None = None
         self.ready = False
+        self.eof = False
+
+    def gone(self) -> bool:
+        """Whether the worker has ended and everything it sent has been read."""
+        if not self.eof and self.conn.poll():
+            return False  # something (a row, or the end) is still to be read
+        if self.process.is_alive():
+            if not self.eof:
+                return False
+            self.process.join(5.0)  # its end is read: it is on its way out
+        return True
+
+    def exit_said(self) -> str:
+        code = self.process.exitcode
+        return f"signal {-code}" if code is not None and code < 0 else f"exit {code}"
 
     def signal(self, sig: int) -> None:
         try:
@@ -114,13 +131,15 @@ class LocalPool:
                 if row is not None:
                     warm = warm or row["status"] == "done"
                     yield row
-                if w.process.is_alive() or w.conn.poll():
+                if not w.gone():
                     continue
                 pool.remove(w)  # dead: its drawing fails, and another worker takes its place
+                if not w.ready:  # it never started (from Python: fit_many called without a main guard?)
+                    raise DiffhairError(f"a worker process could not start ({w.exit_said()}); from a Python "
+                                        f"script, call fit_many under `if __name__ == \"__main__\":` "
+                                        f"(docs/batch.md)")
                 if w.task is not None:
-                    code = w.process.exitcode
-                    said = f"signal {-code}" if code is not None and code < 0 else f"exit {code}"
-                    yield failed_row(task.job, f"the worker fitting it died ({said})")
+                    yield failed_row(task.job, f"the worker fitting it died ({w.exit_said()})")
                     w.task = None
                 if todo:
                     pool.append(_Worker(ctx, w.index, self.workers))
@@ -128,10 +147,11 @@ class LocalPool:
     @staticmethod
     def _hear(w: _Worker) -> dict | None:
         try:
-            if not w.conn.poll():
+            if w.eof or not w.conn.poll():
                 return None
             kind, row = w.conn.recv()
         except (EOFError, OSError):
+            w.eof = True  # the worker has ended (or died): nothing more will come
             return None
         if kind == "ready":
             w.ready = True
@@ -152,7 +172,7 @@ class LocalPool:
                 row = self._hear(w)
                 if row is not None:
                     rows.append(row)
-                if w.task is None or not w.process.is_alive() and not w.conn.poll():
+                if w.task is None or w.gone():
                     if w.task is not None:
                         rows.append(failed_row(task.job, "the worker fitting it died while stopping"))
                     busy.remove(w)
