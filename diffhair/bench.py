@@ -15,10 +15,11 @@ compiling (``diffhair.fit.bench``; the CLI adds them, the core never imports the
 from __future__ import annotations
 
 import platform
-import resource
 import time
 
 import numpy as np
+
+from .runtime import peak_memory_mb
 
 BENCH_TEMPLATE = "long"
 BENCH_SIZE = 256
@@ -68,7 +69,7 @@ def run_bench(only: str | None = None, repeats: int = 7) -> dict:
 
 
 def peak_rss_mb() -> float:
-    return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1)
+    return peak_memory_mb()
 
 
 def _jax_bench(repeats: int) -> dict:

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from diffhair.errors import DiffhairError
-from diffhair.runtime import release_compiled_near_map_limit
+from diffhair.runtime import peak_memory_mb, release_compiled_near_map_limit
 from diffhair.templates import TEMPLATES
 
 from . import report
@@ -150,7 +150,6 @@ def contact_sheet(rows: list[dict], cell: int = 192) -> np.ndarray:
 def run_eval(options: EvalOptions, out: Path, progress: bool | None = None, log=print) -> dict:
     """Fit every drawing, write ``summary.md``, ``summary.json`` and ``sheet.png`` (worst first)
     into ``out``, and return the summary."""
-    import resource
     import sys
 
     from tqdm import tqdm
@@ -171,7 +170,7 @@ def run_eval(options: EvalOptions, out: Path, progress: bool | None = None, log=
         bar.set_postfix(iou=f"{row['hair_iou']:.3f}", worst=f"{min(r['hair_iou'] for r in rows):.3f}")
     bar.close()
     summary = summarise(rows)
-    summary["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+    summary["peak_rss_mb"] = round(peak_memory_mb())
     summary["options"] = vars(options)
     (out / "summary.md").write_text(table(rows, summary, options))
     (out / "summary.json").write_text(json.dumps({"summary": summary, "drawings": [
