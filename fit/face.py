@@ -26,6 +26,10 @@ EYE_SPACING, EYES_TO_CHIN = 0.42, 0.45
 MIN_FACE_SHARE = 0.004
 #: The wider of the two closings that cut eyes off the fringe, as a share of the region's width.
 GAP_SHARE = 0.04
+#: Line art: the ring of an eye is closed over gaps of this many pixels. An eye's hole is at
+#: least EYE_AREA times the square of the eyes' spacing, and at least EYE_INK of it, EYE_RIM
+#: pixels in from its rim, is ink (an iris, a pupil, a highlight's ring).
+EYE_CLOSE, EYE_AREA, EYE_INK, EYE_RIM = 3, 0.03, 0.1, 2
 
 
 @dataclass
@@ -47,14 +51,22 @@ def _skin(rgb: np.ndarray, mode: str) -> np.ndarray:
     return (lab[..., 0] > 50) & (chroma > 4) & (chroma < 45) & (hue > 15) & (hue < 85)
 
 
-def _eye_pair(holes: np.ndarray, width: float):
+def _eye_pair(holes: np.ndarray, width: float, ink: np.ndarray | None = None):
     """The two holes most like a pair of eyes (similar areas, side by side: the line through them
     within 35 degrees of horizontal, apart by a fifth to four fifths of the region's width) and
-    how eye-like they are (the smaller's area times the areas' ratio, in widths squared)."""
+    how eye-like they are (the smaller's area times the areas' ratio, in widths squared).
+
+    With the drawing's ``ink`` (line art), an eye must also look like one: large for the space
+    between the eyes, and holding an iris or a pupil (ink inside its rim). The gaps between
+    fringe spikes and the knots of strand lines, which also leave pairs of holes, do neither."""
     labels, n = ndimage.label(holes)
     if n < 2:
         return None
     area = np.bincount(labels.ravel(), minlength=n + 1)[1:].astype(float)
+    if ink is not None:
+        inside = ndimage.binary_erosion(holes, morphology.disk(EYE_RIM))  # the hole without its rim
+        inner = np.bincount(labels[inside], minlength=n + 1)[1:]
+        inked = np.bincount(labels[inside & ink], minlength=n + 1)[1:] / np.maximum(inner, 1)
     centres = np.array(ndimage.center_of_mass(holes, labels, range(1, n + 1)))  # (y, x)
     best, best_score = None, 0.0
     order = np.argsort(area)[::-1][:8]
@@ -67,6 +79,9 @@ def _eye_pair(holes: np.ndarray, width: float):
             ratio = min(area[i], area[j]) / max(area[i], area[j])
             if ratio < 0.33 or abs(dy) > 0.7 * abs(dx) or not (0.2 * width < apart < 0.8 * width):
                 continue
+            if ink is not None and (min(area[i], area[j]) < EYE_AREA * apart ** 2
+                                    or min(inked[i], inked[j]) < EYE_INK):
+                continue
             score = ratio * min(area[i], area[j])
             if score > best_score:
                 best, best_score = (centres[i], centres[j]), score
@@ -76,20 +91,25 @@ def _eye_pair(holes: np.ndarray, width: float):
     return (left, right), best_score / width ** 2
 
 
-def _eyes(region: np.ndarray, gap: int, width: int):
+def _eyes(region: np.ndarray, gap: int, width: int, ink: np.ndarray | None = None):
     """The eye pair of a region (see _eye_pair) with holes closed off by ``gap`` pixels, and the
     filled region; None where none is found or the region is not a face's size for those eyes."""
     pad = np.pad(region, gap)
     closed = ndimage.binary_closing(pad, morphology.disk(gap))[gap:-gap, gap:-gap]
     filled = ndimage.binary_fill_holes(closed | region)
+    holes = filled & ~region
+    if ink is not None:
+        # An eye drawn as a ring open at the bottom is a hole of ink only (its inside is the
+        # face's): the ring closed and filled is the eye.
+        holes = ndimage.binary_fill_holes(ndimage.binary_closing(holes, morphology.disk(EYE_CLOSE)))
     # Opened: the bridge of a pair of glasses does not join the eyes into one hole.
-    holes = ndimage.binary_opening(filled & ~region, morphology.disk(min(gap, 3)))
+    holes = ndimage.binary_opening(holes, morphology.disk(min(gap, 3)))
     lab, m = ndimage.label(holes)
     sizes = np.bincount(lab.ravel(), minlength=m + 1)
     # Eyes are holes of a few hundredths of the face, not the specks of a texture.
     keep = (sizes > 1e-3 * filled.sum()) & (sizes < 0.12 * filled.sum())
     keep[0] = False
-    found = _eye_pair(keep[lab], width)
+    found = _eye_pair(keep[lab], width, ink)
     if found is None:
         return None
     eyes, score = found
@@ -124,7 +144,7 @@ def find_face(rgb: np.ndarray, mode: str = "color") -> Face | None:
         # An eye touching the fringe or a lock is not a hole of the region: a closing of a few
         # pixels, then of a few hundredths of the region's width, cuts it off.
         for gap in sorted({small, max(small, round(GAP_SHARE * width))}):
-            found = _eyes(region, gap, width)
+            found = _eyes(region, gap, width, ~skin[sl] if mode == "lines" else None)
             if found is not None:
                 break
         if found is None:

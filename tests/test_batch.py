@@ -205,17 +205,16 @@ def test_a_batch_is_the_same_on_local_workers_on_ray_and_interrupted_and_resumed
     assert code == 1 and not left and _summary(tmp_path / "local") == rows
     assert "hair IoU" in said and said.count("failed:") == 9
 
-    code, said, left = _batch(manifest, tmp_path / "ray", "--workers", "2", "--ray", "auto")
-    assert code == 1 and not left, (said, left)
-    assert _summary(tmp_path / "ray") == rows, said
-
     # Stopped once the nine broken rows and one fit are settled: the other fits are under way.
     code, said, left = _batch(manifest, tmp_path / "cut", "--workers", "2", stop_after=10)
     assert code == 130 and not left, (said, left)
     cut = _summary(tmp_path / "cut")
     assert sum(r["status"] == "done" for r in cut) < 3 and {"interrupted", "pending"} & {r["status"] for r in cut}
-    code, said, left = _batch(manifest, tmp_path / "cut", "--workers", "2")
-    assert code == 1 and not left and _summary(tmp_path / "cut") == rows, said
+    # Finished on Ray (one batch run fewer than fitting it there from scratch as well): its actors
+    # resume the interrupted fits and fit the pending ones to what the local workers gave.
+    code, said, left = _batch(manifest, tmp_path / "cut", "--workers", "2", "--ray", "auto")
+    assert code == 1 and not left, (said, left)
+    assert _summary(tmp_path / "cut") == rows, said
 
 
 @pytest.mark.slow

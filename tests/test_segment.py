@@ -106,6 +106,40 @@ def test_finds_the_face_from_its_eyes():
     assert find_face(_rgb(DRAWINGS / "bob.png")) is None
 
 
+def test_finds_the_face_of_line_art_whose_eyes_are_open_rings():
+    """Eyes drawn as rings open at the bottom leave holes of ink only; closed, they are found."""
+    for seed in (1, 2, 5):
+        d = generate(seed, 512, "lines")
+        face = find_face(d.rgb, "lines")
+        assert face is not None and box_iou(face.box, d.face_box) > 0.8, seed
+        assert abs(face.tilt_deg - d.traits["tilt_deg"]) < 3
+    assert find_face(_rgb(DRAWINGS / "bob.lines.png"), "lines") is None
+
+
+def _line_face(eye_radius: float, pupils: bool) -> np.ndarray:
+    """Line art of a face: its outline, two eye rings, with or without a pupil in each."""
+    from skimage.draw import disk, ellipse_perimeter
+
+    ink = np.zeros((512, 512), bool)
+    for r, c, a, b in ((270, 256, 120, 100), (250, 211, eye_radius, 1.3 * eye_radius),
+                       (250, 301, eye_radius, 1.3 * eye_radius)):
+        for t in (0, 1):  # 2 px lines
+            ink[ellipse_perimeter(r, c, round(a) - t, round(b) - t, shape=ink.shape)] = True
+    if pupils:
+        for c in (211, 301):
+            ink[disk((252, c), 0.45 * eye_radius, shape=ink.shape)] = True
+    return np.repeat(np.where(ink, 0.0, 1.0)[..., None], 3, axis=2)
+
+
+def test_line_art_eyes_hold_an_iris_and_are_an_eyes_size():
+    """What reads as eyes in line art: two rings holding a pupil, large for their spacing. Empty
+    rings (the gaps between fringe spikes) and rings far too small for their spacing are not."""
+    face = find_face(_line_face(16, pupils=True), "lines")
+    assert face is not None and abs(face.tilt_deg) < 1 and box_iou(face.box, (149, 151, 363, 363)) > 0.75, face
+    assert find_face(_line_face(16, pupils=False), "lines") is None
+    assert find_face(_line_face(4, pupils=True), "lines") is None
+
+
 def test_segment_cli_writes_the_mask_and_the_sheet(tmp_path, capsys):
     out, sheet = tmp_path / "mask.png", tmp_path / "sheet.png"
     assert main(["segment", str(DRAWINGS / "bob.png"), "--out", str(out), "--sheet", str(sheet),
