@@ -76,9 +76,12 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("--frames", type=int, help="close after this many frames (default: when the window closes)")
     v.add_argument("--screenshot", metavar="FILE.png", help="save the last frame (with --frames)")
 
-    e = sub.add_parser("export", help="export hair ribbons and the head as glTF 2.0 (.glb)")
+    e = sub.add_parser("export", help="export a style: hair ribbons and the head as glTF 2.0 (.glb), or the "
+                                      "strands as USD curves (.usda, .usdc)")
     e.add_argument("style", metavar="STYLE.json")
-    e.add_argument("--out", required=True, metavar="FILE.glb")
+    e.add_argument("--out", required=True, metavar="FILE.glb|FILE.usda|FILE.usdc",
+                   help="the format follows the name: .glb (glTF 2.0 binary), .usda / .usdc / .usd (USD, "
+                        "needs pip install 'diffhair[usd]')")
 
     f = sub.add_parser("fit", help="fit a hairstyle to a drawing")
     f.add_argument("drawing", metavar="DRAWING", help=DRAWING_HELP)
@@ -389,11 +392,15 @@ def _animate(args) -> int:
 
 
 def _export(args) -> int:
-    from .export import export_glb
+    from .export import writer_for
     from .style import load_style
 
-    info = export_glb(load_style(args.style), args.out)
-    print(f"wrote {args.out} ({info['vertices']} vertices, {info['triangles']} triangles)")
+    write = writer_for(args.out)  # an unknown format is refused before the style is read
+    info = write(load_style(args.style), args.out)
+    if "triangles" in info:
+        print(f"wrote {args.out} ({info['vertices']} vertices, {info['triangles']} triangles)")
+    else:
+        print(f"wrote {args.out} ({info['strands']} strands as curves, {info['points']} control points)")
     return 0
 
 

@@ -543,7 +543,7 @@ def test_the_largest_style_accepted_saves_and_loads_back(tmp_path):
 
 
 def test_running_out_of_memory_is_one_line(tmp_path, monkeypatch, capsys):
-    import diffhair.export
+    import diffhair.export.gltf
 
     style = tmp_path / "s.json"
     save_style(template("bob"), style)
@@ -551,7 +551,7 @@ def test_running_out_of_memory_is_one_line(tmp_path, monkeypatch, capsys):
     def exhausted(*args, **kwargs):
         raise MemoryError
 
-    monkeypatch.setattr(diffhair.export, "build", exhausted)
+    monkeypatch.setattr(diffhair.export.gltf, "build", exhausted)
     assert main(["export", str(style), "--out", str(tmp_path / "x.glb")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["diffhair: error: out of memory running export (see docs/limits.md)"]

@@ -19,10 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import DiffhairError
-from .io import atomic_write_bytes
-from .model import build, particles
-from .style import Style, style_to_dict
+from ..io import atomic_write_bytes
+from ..model import build, particles
+from ..style import Style, style_to_dict
+from .common import checked_out, lit_tones
 
 _FLOAT, _UINT32 = 5126, 5125
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
@@ -46,12 +46,7 @@ def hair_ribbons(style: Style) -> dict[str, np.ndarray]:
     # cross(N, along) * w must be +side, so w = -1.
     tangents = np.concatenate([np.repeat(along, 2, axis=0), -np.ones((2 * len(pos), 1))], axis=1)
     texcoords = np.stack([np.repeat(t, 2), np.tile([0.0, 1.0], len(pos))], axis=1)
-    from .gl.textures import ramp_rows
-
-    tone = ramp_rows(np.asarray(shading.hair_thresholds), np.asarray(shading.hair_colors))
-    ndotl = nor @ np.asarray(shading.light_direction, np.float64)
-    texel = np.clip(((ndotl + 1.0) * 0.5 * len(tone)).astype(int), 0, len(tone) - 1)
-    colors = np.concatenate([np.repeat(tone[texel], 2, axis=0), np.ones((2 * len(pos), 1))], axis=1)
+    colors = np.concatenate([np.repeat(lit_tones(nor, shading), 2, axis=0), np.ones((2 * len(pos), 1))], axis=1)
     quads = []
     for a, n in zip(layout.first, layout.size):
         if n < 2:
@@ -114,11 +109,7 @@ def _primitive(buf: _Buffer, mesh: dict, material: int) -> dict:
 
 def export_glb(style: Style, out: str | Path) -> dict:
     """Write ``style`` as a .glb file (atomically) and return a summary."""
-    out = Path(out)
-    if out.suffix.lower() != ".glb":
-        raise DiffhairError(f"--out {out}: expected a .glb file name")
-    if not (out.parent if str(out.parent) else Path(".")).is_dir():
-        raise DiffhairError(f"--out {out}: folder {out.parent} does not exist")
+    out = checked_out(out, (".glb",))
     ribbons = hair_ribbons(style)
     head = head_sphere(style.head_center, style.head_radius, style.shading.skin_tones.colors[0])
     buf = _Buffer()
