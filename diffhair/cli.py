@@ -76,12 +76,17 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("--frames", type=int, help="close after this many frames (default: when the window closes)")
     v.add_argument("--screenshot", metavar="FILE.png", help="save the last frame (with --frames)")
 
-    e = sub.add_parser("export", help="export a style: hair ribbons and the head as glTF 2.0 (.glb), or the "
-                                      "strands as USD curves (.usda, .usdc)")
+    e = sub.add_parser("export", help="export a style: skinned hair with spring bones as glTF 2.0 (.glb) or a "
+                                      "VRM avatar (.vrm), or the strands as USD curves (.usda, .usdc)")
     e.add_argument("style", metavar="STYLE.json")
-    e.add_argument("--out", required=True, metavar="FILE.glb|FILE.usda|FILE.usdc",
-                   help="the format follows the name: .glb (glTF 2.0 binary), .usda / .usdc / .usd (USD, "
-                        "needs pip install 'diffhair[usd]')")
+    e.add_argument("--out", required=True, metavar="FILE.glb|FILE.vrm|FILE.usda|FILE.usdc",
+                   help="the format follows the name: .glb (glTF 2.0 binary: the hair on chains of joints with "
+                        "VRMC_springBone and MToon), .vrm (the same on a minimal humanoid), .usda / .usdc / .usd "
+                        "(USD curves, needs pip install 'diffhair[usd]')")
+    e.add_argument("--vrm", type=int, choices=(0, 1), help="VRM version of a .vrm file (default 1)")
+    e.add_argument("--max-bones", type=int, metavar="N",
+                   help="at most N joints for the hair (.glb, .vrm): neighbouring strands share chains "
+                        "(default: one chain a strand, a joint at each control point)")
 
     f = sub.add_parser("fit", help="fit a hairstyle to a drawing")
     f.add_argument("drawing", metavar="DRAWING", help=DRAWING_HELP)
@@ -395,10 +400,11 @@ def _export(args) -> int:
     from .export import writer_for
     from .style import load_style
 
-    write = writer_for(args.out)  # an unknown format is refused before the style is read
+    write = writer_for(args.out, args.vrm, args.max_bones)  # refused before the style is read
     info = write(load_style(args.style), args.out)
     if "triangles" in info:
-        print(f"wrote {args.out} ({info['vertices']} vertices, {info['triangles']} triangles)")
+        print(f"wrote {args.out} ({info['vertices']} vertices, {info['triangles']} triangles, "
+              f"{info['joints']} hair joints)")
     else:
         print(f"wrote {args.out} ({info['strands']} strands as curves, {info['points']} control points)")
     return 0

@@ -37,7 +37,7 @@ def test_export_loads_in_trimesh_with_ribbon_attributes(tmp_path, name):
     info = export_glb(template(name), out)
     doc = _gltf_json(out)
     attrs = doc["meshes"][0]["primitives"][0]["attributes"]
-    assert set(attrs) == {"POSITION", "NORMAL", "TANGENT", "TEXCOORD_0", "COLOR_0"}
+    assert set(attrs) == {"POSITION", "NORMAL", "TANGENT", "TEXCOORD_0", "COLOR_0", "JOINTS_0", "WEIGHTS_0"}
     assert doc["scenes"][0]["extras"]["shading"]["specular"]["shininess"] > 0
     scene = trimesh.load(out, force="scene")
     assert len(scene.geometry) == 2
@@ -90,24 +90,30 @@ def test_export_bad_output_is_one_line_and_exit_2(tmp_path, capsys):
     assert len(err) == 2 and all("--out" in line for line in err)
 
 
-def _glb_arrays(path: Path) -> tuple[dict, dict[str, dict[str, np.ndarray]]]:
-    """The document and, for each mesh by name, its attributes and indices as arrays (read
-    from the binary chunk here, not through the exporter's code)."""
+def _glb_accessors(path: Path):
+    """The document and a reader of its accessors as arrays (from the binary chunk here, not
+    through the exporter's code)."""
     data = path.read_bytes()
     doc = _gltf_json(path)
     json_length = struct.unpack_from("<I", data, 12)[0]
     bin_length, kind = struct.unpack_from("<I4s", data, 20 + json_length)
     assert kind == b"BIN\0"
     binary = data[28 + json_length:28 + json_length + bin_length]
-    width = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}
+    width = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
 
     def accessor(i: int) -> np.ndarray:
         acc = doc["accessors"][i]
         view = doc["bufferViews"][acc["bufferView"]]
-        dtype = {5126: np.float32, 5125: np.uint32}[acc["componentType"]]
+        dtype = {5126: np.float32, 5125: np.uint32, 5123: np.uint16}[acc["componentType"]]
         arr = np.frombuffer(binary, dtype, acc["count"] * width[acc["type"]], view["byteOffset"])
         return arr.reshape(acc["count"], -1) if width[acc["type"]] > 1 else arr
 
+    return doc, accessor
+
+
+def _glb_arrays(path: Path) -> tuple[dict, dict[str, dict[str, np.ndarray]]]:
+    """The document and, for each mesh by name, its attributes and indices as arrays."""
+    doc, accessor = _glb_accessors(path)
     meshes = {}
     for mesh in doc["meshes"]:
         prim = mesh["primitives"][0]
@@ -117,9 +123,10 @@ def _glb_arrays(path: Path) -> tuple[dict, dict[str, dict[str, np.ndarray]]]:
 
 
 def test_the_glb_holds_the_toon_tones_the_head_and_the_style_itself(tmp_path):
-    """What a viewer reads from the file: each hair vertex coloured with the tone its normal
-    gets under the style's light (SPEC 3.2's ramp), the head a sphere of the style's head in its
-    skin tone, and the style file embedded so that it loads back unchanged."""
+    """What a viewer reads from the file: each hair vertex coloured (base colour times COLOR_0)
+    with the tone its normal gets under the style's light (SPEC 3.2's ramp), the head a sphere
+    of the style's head (in metres: its radius 9 cm) in its skin tone, and the style file embedded
+    so that it loads back unchanged."""
     from diffhair.gl.textures import RAMP_TEXELS
     from diffhair.style import load_style, style_from_dict, style_to_dict
 
@@ -135,15 +142,19 @@ def test_the_glb_holds_the_toon_tones_the_head_and_the_style_itself(tmp_path):
     thresholds = np.asarray(sh.hair_tones.thresholds)
     tone = np.searchsorted(thresholds, ndotl, side="right")
     clear = np.abs(ndotl[:, None] - thresholds[None]).min(1) > 2.0 / RAMP_TEXELS
-    want = np.asarray(sh.hair_tones.colors, np.float32)[tone]
+    srgb = np.asarray(sh.hair_tones.colors, np.float64)
+    want = np.where(srgb <= 0.04045, srgb / 12.92, ((srgb + 0.055) / 1.055) ** 2.4)[tone]  # glTF's colours are linear
     assert clear.mean() > 0.8 and len(np.unique(tone[clear])) >= 2  # the test sees more than one tone
-    np.testing.assert_allclose(hair["COLOR_0"][clear, :3], want[clear], atol=1e-6)
+    base = np.asarray(doc["materials"][doc["meshes"][0]["primitives"][0]["material"]]["pbrMetallicRoughness"]
+                      ["baseColorFactor"][:3])
+    np.testing.assert_allclose(base * hair["COLOR_0"][clear, :3], want[clear], atol=1e-6)
     assert np.all(hair["COLOR_0"][:, 3] == 1.0) and hair["indices"].max() < len(hair["POSITION"])
 
-    radius = np.linalg.norm(head["POSITION"] - np.asarray(style.head_center, np.float32), axis=1)
-    np.testing.assert_allclose(radius, style.head_radius, rtol=1e-5)
-    np.testing.assert_allclose(head["COLOR_0"][:, :3], np.broadcast_to(sh.skin_tones.colors[0], (len(radius), 3)),
-                               atol=1e-6)
+    radius = np.linalg.norm(head["POSITION"], axis=1)  # about the head mesh's node, at the head's centre
+    np.testing.assert_allclose(radius, 0.09, rtol=1e-5)
+    skin = np.asarray(sh.skin_tones.colors[0], np.float64)
+    skin = np.where(skin <= 0.04045, skin / 12.92, ((skin + 0.055) / 1.055) ** 2.4)
+    np.testing.assert_allclose(head["COLOR_0"][:, :3], np.broadcast_to(skin, (len(radius), 3)), atol=1e-6)
     assert len(head["indices"]) % 3 == 0 and head["indices"].max() < len(radius)
 
     embedded = doc["scenes"][0]["extras"]["diffhair_style"]

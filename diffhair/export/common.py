@@ -8,6 +8,11 @@ import numpy as np
 
 from ..errors import DiffhairError
 from ..model import ShadingParams
+from ..spline import SAMPLES_PER_SEGMENT, dense_curve
+
+#: The head's radius in metres in files with real units (an adult head is about 18 cm across):
+#: diffhair's units are the head's radius, which has no size of its own.
+HEAD_RADIUS_M = 0.09
 
 
 def checked_out(out: str | Path, suffixes: tuple[str, ...]) -> Path:
@@ -29,3 +34,24 @@ def lit_tones(normals: np.ndarray, shading: ShadingParams) -> np.ndarray:
     tone = ramp_rows(np.asarray(shading.hair_thresholds), np.asarray(shading.hair_colors))
     ndotl = np.asarray(normals, np.float64) @ np.asarray(shading.light_direction, np.float64)
     return tone[np.clip(((ndotl + 1.0) * 0.5 * len(tone)).astype(int), 0, len(tone) - 1)]
+
+
+def point_fractions(points: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The arc-length fraction of every control point along its strand's spline (s, c), with the
+    dense curve and its cumulative length (for positions at other fractions)."""
+    curve, cum = dense_curve(np.asarray(points, np.float64), np.asarray(counts), xp=np)
+    at_point = cum[:, ::SAMPLES_PER_SEGMENT][:, : points.shape[1]]  # the start of segment i is point i
+    return at_point / np.maximum(cum[:, -1:], 1e-12), curve, cum
+
+
+def lit_and_shade(shading: ShadingParams) -> tuple[np.ndarray, np.ndarray, float]:
+    """The two tones a two-tone toon shader (MToon) keeps of the ramp: the lit colour (the
+    top tone), the shade colour (the tone under it) and the N.L where one gives way to the other."""
+    colors = np.asarray(shading.hair_colors, np.float64)
+    return colors[-1], colors[-2], float(np.asarray(shading.hair_thresholds)[-1])
+
+
+def srgb_to_linear(c) -> np.ndarray:
+    """Style colours are sRGB (as drawn); glTF's colour factors and COLOR_0 are linear."""
+    c = np.asarray(c, np.float64)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import struct
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -22,9 +23,10 @@ import numpy as np
 from ..io import atomic_write_bytes
 from ..model import build, particles
 from ..style import Style, style_to_dict
-from .common import checked_out, lit_tones
+from .common import HEAD_RADIUS_M, checked_out, lit_and_shade, lit_tones, srgb_to_linear
+from .rig import Rig, hair_rig
 
-_FLOAT, _UINT32 = 5126, 5125
+_FLOAT, _UINT16, _UINT32 = 5126, 5123, 5125
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
 
 
@@ -80,62 +82,184 @@ class _Buffer:
         self.views: list[dict] = []
         self.accessors: list[dict] = []
 
-    def add(self, array: np.ndarray, kind: str, indices: bool = False) -> int:
-        arr = np.ascontiguousarray(array, np.uint32 if indices else np.float32)
+    def add(self, array: np.ndarray, kind: str, indices: bool = False, dtype=np.float32, target: bool = True) -> int:
+        dtype = np.uint32 if indices else dtype
+        arr = np.ascontiguousarray(array, dtype)
         while len(self.data) % 4:
             self.data.append(0)
-        self.views.append({"buffer": 0, "byteOffset": len(self.data), "byteLength": arr.nbytes,
-                           "target": _ELEMENT_ARRAY_BUFFER if indices else _ARRAY_BUFFER})
+        view = {"buffer": 0, "byteOffset": len(self.data), "byteLength": arr.nbytes}
+        if target:  # vertex attributes and indices; not inverse bind matrices
+            view["target"] = _ELEMENT_ARRAY_BUFFER if indices else _ARRAY_BUFFER
+        self.views.append(view)
         self.data += arr.tobytes()
-        acc = {"bufferView": len(self.views) - 1, "componentType": _UINT32 if indices else _FLOAT,
+        component = {np.dtype(np.float32): _FLOAT, np.dtype(np.uint16): _UINT16, np.dtype(np.uint32): _UINT32}
+        acc = {"bufferView": len(self.views) - 1, "componentType": component[arr.dtype],
                "count": int(arr.shape[0]), "type": kind}
         if indices:
             acc.update(min=[int(arr.min())], max=[int(arr.max())])
-        else:
+        elif arr.dtype == np.float32 and kind != "MAT4":
             flat = arr.reshape(len(arr), -1)
             acc.update(min=[float(v) for v in flat.min(0)], max=[float(v) for v in flat.max(0)])
         self.accessors.append(acc)
         return len(self.accessors) - 1
 
 
-_TYPES = {"POSITION": "VEC3", "NORMAL": "VEC3", "TANGENT": "VEC4", "TEXCOORD_0": "VEC2", "COLOR_0": "VEC4"}
+_TYPES = {"POSITION": "VEC3", "NORMAL": "VEC3", "TANGENT": "VEC4", "TEXCOORD_0": "VEC2", "COLOR_0": "VEC4",
+          "JOINTS_0": "VEC4", "WEIGHTS_0": "VEC4"}
 
 
 def _primitive(buf: _Buffer, mesh: dict, material: int) -> dict:
-    attrs = {k: buf.add(v, _TYPES[k]) for k, v in mesh.items() if k != "indices"}
+    attrs = {k: buf.add(v, _TYPES[k], dtype=np.uint16 if k == "JOINTS_0" else np.float32)
+             for k, v in mesh.items() if k != "indices"}
     return {"attributes": attrs, "indices": buf.add(mesh["indices"], "SCALAR", indices=True), "material": material,
             "mode": 4}
 
 
-def export_glb(style: Style, out: str | Path) -> dict:
-    """Write ``style`` as a .glb file (atomically) and return a summary."""
+@dataclass(frozen=True)
+class Frame:
+    """Where diffhair's units go in the file: metres (the head's radius HEAD_RADIUS_M), the
+    head's centre at ``origin``; ``turn``: half a turn about Y, for VRM 0.x, which faces -Z
+    (diffhair's face and glTF's front are +Z)."""
+
+    scale: float
+    center: tuple[float, float, float]
+    origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    turn: bool = False
+
+    @staticmethod
+    def metres(style: Style, origin=(0.0, 0.0, 0.0), turn: bool = False) -> "Frame":
+        return Frame(HEAD_RADIUS_M / style.head_radius, tuple(style.head_center), tuple(origin), turn)
+
+    def vector(self, v: np.ndarray) -> np.ndarray:
+        return np.asarray(v, np.float64) * (np.array([-1.0, 1.0, -1.0]) if self.turn else 1.0)
+
+    def point(self, x: np.ndarray) -> np.ndarray:
+        return self.vector((np.asarray(x, np.float64) - self.center) * self.scale) + self.origin
+
+
+@dataclass
+class Bone:
+    name: str
+    parent: int  # index in the skeleton, -1 for the root
+    position: np.ndarray  # in the file's frame
+
+
+#: The head bone sits this many head radii below the head's centre (where the skull meets the
+#: neck), so the head and its hair nod about the neck, not about the middle of the head.
+HEAD_BONE_DROP = 0.7
+
+
+def head_skeleton(style: Style, frame: Frame) -> list[Bone]:
+    """The one bone a plain .glb's hair hangs from: the head."""
+    return [Bone("head", -1, frame.point(np.asarray(style.head_center) - [0.0, HEAD_BONE_DROP * style.head_radius, 0.0]))]
+
+
+class Skinned:
+    """The skinned hair, the head and their nodes, as a glTF document under construction;
+    ``extensions`` (VRM, springs, MToon) are added by the caller from the node indices here."""
+
+    def __init__(self, style: Style, frame: Frame, skeleton: list[Bone], max_bones: int | None = None):
+        layout, hair, shading = build(style)
+        self.style, self.frame, self.shading = style, frame, shading
+        self.rig: Rig = hair_rig(layout, hair, max_bones)
+        ribbons = hair_ribbons(style)
+        # The material's base colour is the ramp's lit tone (MToon's lit colour: MToon readers
+        # ignore vertex colours); COLOR_0 scales it to each vertex's tone, so a plain glTF viewer
+        # shows the ramp's tones. glTF's colours are linear, the style's sRGB.
+        self.lit = srgb_to_linear(lit_and_shade(shading)[0])
+        tones = srgb_to_linear(ribbons["COLOR_0"][:, :3])
+        ribbons["COLOR_0"][:, :3] = np.clip(tones / np.maximum(self.lit, 1e-6), 0.0, 1.0)
+        ribbons["POSITION"] = frame.point(ribbons["POSITION"])
+        ribbons["NORMAL"] = frame.vector(ribbons["NORMAL"])
+        ribbons["TANGENT"] = np.concatenate([frame.vector(ribbons["TANGENT"][:, :3]), ribbons["TANGENT"][:, 3:]], axis=1)
+        self.nodes: list[dict] = []
+        self.bone_nodes = []
+        for b in skeleton:
+            at = b.position - (skeleton[b.parent].position if b.parent >= 0 else 0.0)
+            self.bone_nodes.append(self._node(b.name, at))
+            if b.parent >= 0:
+                self.nodes[self.bone_nodes[b.parent]].setdefault("children", []).append(self.bone_nodes[-1])
+        self.head_node = self.bone_nodes[[b.name for b in skeleton].index("head")]
+        head_at = skeleton[[b.name for b in skeleton].index("head")].position
+        joints = frame.point(self.rig.positions)
+        self.joint_nodes = np.zeros(len(joints), int)
+        for j, parent in enumerate(self.rig.parent):
+            base = head_at if parent < 0 else joints[parent]
+            self.joint_nodes[j] = self._node(f"hair_{j}", joints[j] - base)
+            up = self.head_node if parent < 0 else int(self.joint_nodes[parent])
+            self.nodes[up].setdefault("children", []).append(int(self.joint_nodes[j]))
+        # The skin: the head bone (the joints' common root) and the hair's joints.
+        skin_nodes = [self.head_node, *map(int, self.joint_nodes)]
+        world = np.concatenate([[head_at], joints])
+        ibm = np.tile(np.eye(4), (len(world), 1, 1))
+        ibm[:, 3, :3] = -world  # column-major: the translation is the fourth column
+        particle_joints = 1 + self.rig.skin_joints  # 0 is the head bone
+        ribbons["JOINTS_0"] = np.repeat(np.concatenate([particle_joints, np.zeros_like(particle_joints)], axis=1), 2, axis=0)
+        ribbons["WEIGHTS_0"] = np.repeat(np.concatenate([self.rig.skin_weights, np.zeros_like(self.rig.skin_weights)],
+                                                        axis=1), 2, axis=0)
+        self.buf = _Buffer()
+        self.skins = [{"name": "hair", "joints": skin_nodes, "skeleton": self.head_node,
+                       "inverseBindMatrices": self.buf.add(ibm.reshape(len(world), 16), "MAT4", target=False)}]
+        self.materials: list[dict] = []
+        self.meshes = [{"name": "hair", "primitives": [_primitive(self.buf, ribbons, self._material("hair"))]}]
+        sphere = head_sphere(np.zeros(3), style.head_radius * frame.scale, style.shading.skin_tones.colors[0])
+        sphere["NORMAL"] = frame.vector(sphere["NORMAL"])
+        sphere["COLOR_0"][:, :3] = srgb_to_linear(sphere["COLOR_0"][:, :3])
+        self.meshes.append({"name": "head", "primitives": [_primitive(self.buf, sphere, self._material("skin"))]})
+        self.hair_node = self._node("hair", None, mesh=0, skin=0)
+        self.head_centre = frame.point(style.head_center) - head_at  # in the head bone's frame
+        head_mesh = self._node("head_mesh", self.head_centre, mesh=1)
+        self.nodes[self.head_node].setdefault("children", []).append(head_mesh)
+        self.roots = [i for i, b in zip(self.bone_nodes, skeleton) if b.parent < 0] + [self.hair_node]
+        self.n_vertices = len(ribbons["POSITION"]) + len(sphere["POSITION"])
+        self.n_triangles = (len(ribbons["indices"]) + len(sphere["indices"])) // 3
+
+    def _node(self, name: str, translation, **kw) -> int:
+        node = {"name": name, **kw}
+        if translation is not None:
+            node["translation"] = [float(v) for v in translation]
+        self.nodes.append(node)
+        return len(self.nodes) - 1
+
+    def _material(self, name: str) -> int:
+        base = self.lit if name == "hair" else np.ones(3)  # the head's vertex colour is its skin tone
+        self.materials.append({"name": name, "doubleSided": name == "hair", "pbrMetallicRoughness": {
+            "baseColorFactor": [*map(float, base), 1.0], "metallicFactor": 0.0, "roughnessFactor": 1.0}})
+        return len(self.materials) - 1
+
+    def document(self, extensions: dict, extensions_used: list[str]) -> tuple[dict, bytes]:
+        doc = style_to_dict(self.style)
+        gltf = {
+            "asset": {"version": "2.0", "generator": "diffhair"},
+            "scene": 0,
+            "scenes": [{"name": self.style.name, "nodes": self.roots,
+                        "extras": {"shading": doc["shading"], "diffhair_style": doc}}],
+            "nodes": self.nodes, "meshes": self.meshes, "skins": self.skins, "materials": self.materials,
+            "accessors": self.buf.accessors, "bufferViews": self.buf.views,
+            "buffers": [{"byteLength": len(self.buf.data)}],
+        }
+        if extensions:
+            gltf["extensionsUsed"] = extensions_used
+            gltf["extensions"] = extensions
+        return gltf, bytes(self.buf.data)
+
+
+def export_glb(style: Style, out: str | Path, max_bones: int | None = None) -> dict:
+    """Write ``style`` as a .glb file (atomically): the hair skinned to chains of joints with
+    spring bones (VRMC_springBone) and toon materials (VRMC_materials_mtoon), which three-vrm and
+    other VRM readers load as hair alone; any glTF viewer shows it in its rest pose."""
+    from .vrm import add_hair_extensions
+
     out = checked_out(out, (".glb",))
-    ribbons = hair_ribbons(style)
-    head = head_sphere(style.head_center, style.head_radius, style.shading.skin_tones.colors[0])
-    buf = _Buffer()
-    meshes = [{"name": "hair", "primitives": [_primitive(buf, ribbons, 0)]},
-              {"name": "head", "primitives": [_primitive(buf, head, 1)]}]
-    doc = style_to_dict(style)
-    gltf = {
-        "asset": {"version": "2.0", "generator": "diffhair"},
-        "scene": 0,
-        "scenes": [{"name": style.name, "nodes": [0, 1], "extras": {"shading": doc["shading"], "diffhair_style": doc}}],
-        "nodes": [{"name": "hair", "mesh": 0}, {"name": "head", "mesh": 1}],
-        "meshes": meshes,
-        "materials": [
-            {"name": "hair", "doubleSided": True, "pbrMetallicRoughness": {"metallicFactor": 0.0, "roughnessFactor": 1.0}},
-            {"name": "skin", "pbrMetallicRoughness": {"metallicFactor": 0.0, "roughnessFactor": 1.0}},
-        ],
-        "accessors": buf.accessors,
-        "bufferViews": buf.views,
-        "buffers": [{"byteLength": len(buf.data)}],
-    }
-    atomic_write_bytes(out, _glb(gltf, bytes(buf.data)))
-    return {"vertices": int(len(ribbons["POSITION"]) + len(head["POSITION"])),
-            "triangles": int((len(ribbons["indices"]) + len(head["indices"])) // 3), "bytes": out.stat().st_size}
+    frame = Frame.metres(style)
+    model = Skinned(style, frame, head_skeleton(style, frame), max_bones)
+    gltf, binary = model.document(*add_hair_extensions(model, {}, []))
+    atomic_write_bytes(out, glb_bytes(gltf, binary))
+    return {"vertices": model.n_vertices, "triangles": model.n_triangles, "joints": len(model.rig.positions),
+            "bytes": out.stat().st_size}
 
 
-def _glb(gltf: dict, binary: bytes) -> bytes:
+def glb_bytes(gltf: dict, binary: bytes) -> bytes:
     text = json.dumps(gltf, separators=(",", ":")).encode()
     text += b" " * (-len(text) % 4)
     binary += b"\0" * (-len(binary) % 4)

@@ -32,13 +32,10 @@ import numpy as np
 from ..errors import DiffhairError
 from ..io import atomic_write_bytes
 from ..model import build, particles, width_profile
-from ..spline import SAMPLES_PER_SEGMENT, dense_curve
 from ..style import Style, style_from_dict, style_to_dict
-from .common import checked_out, lit_tones
+from .common import HEAD_RADIUS_M, checked_out, lit_tones, point_fractions
 
 SUFFIXES = (".usda", ".usdc", ".usd")
-#: The head's radius in metres in the exported stage (an adult head is about 18 cm across).
-HEAD_RADIUS_M = 0.09
 
 
 def _pxr():
@@ -55,10 +52,7 @@ def strand_curves(style: Style) -> dict[str, np.ndarray]:
     layout, hair, shading = build(style)
     points = np.asarray(hair.points, np.float64)
     counts = np.asarray(layout.counts)
-    _, cum = dense_curve(points, counts, xp=np)
-    # The arc-length fraction of control point i is the curve's at the start of segment i.
-    at_point = cum[:, ::SAMPLES_PER_SEGMENT][:, : points.shape[1]]
-    t = at_point / np.maximum(cum[:, -1:], 1e-12)
+    t, _, _ = point_fractions(points, counts)
     widths = np.asarray(hair.widths, np.float64)[:, None] * np.asarray(width_profile(t, layout.shift_x))
     real = np.arange(points.shape[1])[None, :] < counts[:, None]
     p = particles(layout, hair)
