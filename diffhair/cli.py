@@ -70,9 +70,12 @@ def _parser() -> argparse.ArgumentParser:
     a.add_argument("--motion", choices=MOTIONS, default="sway", help="head motion or wind (default sway)")
     a.add_argument("--size", type=_size, default=(384, 384), metavar="W[,H]")
 
-    v = sub.add_parser("view", help="interactive window (orbit, light, toggles for each pass)")
+    v = sub.add_parser("view", help="interactive window (orbit, light, toggles for each pass), or with --web a "
+                                    "page for a browser (three.js, three-vrm: MToon and spring bones)")
     v.add_argument("style", metavar="STYLE.json")
     v.add_argument("--size", type=_size, default=(768, 768), metavar="W[,H]")
+    v.add_argument("--web", action="store_true", help="serve a web page on 127.0.0.1 instead of opening a window")
+    v.add_argument("--port", type=int, default=8765, help="the web page's port (with --web; default 8765, 0: any free)")
     v.add_argument("--frames", type=int, help="close after this many frames (default: when the window closes)")
     v.add_argument("--screenshot", metavar="FILE.png", help="save the last frame (with --frames)")
 
@@ -414,6 +417,14 @@ def _view(args) -> int:
     from .style import load_style
     from .viewer import view
 
+    if args.web:
+        if args.frames is not None or args.screenshot:
+            raise DiffhairError("--web serves a page: --frames and --screenshot are for the window")
+        if not 0 <= args.port <= 65535:
+            raise DiffhairError(f"--port {args.port}: expected 0 to 65535")
+        from .web import view_web
+
+        return view_web(load_style(args.style), *args.size, args.port)
     if args.frames is not None and args.frames < 1:
         raise DiffhairError(f"--frames: expected at least 1, got {args.frames}")
     if args.screenshot and args.frames is None:

@@ -42,10 +42,7 @@ def long_model():
 
 def pytest_collection_modifyitems(config, items):
     """Tests that share a module-scoped fixture (an expensive fit, compile or render) run on one
-    xdist worker, so it is made once; all other tests are spread one by one (--dist loadgroup).
-    The slow tests go first: xdist hands out tests in this order, and a long test handed out last
-    keeps one worker busy while the other has nothing left (longest first evens the two out)."""
-    items.sort(key=lambda item: item.get_closest_marker("slow") is None)  # stable: files keep their order
+    xdist worker, so it is made once; all other tests are spread one by one (--dist loadgroup)."""
     for item in items:
         info = getattr(item, "_fixtureinfo", None)
         if info is None:

@@ -40,7 +40,7 @@ def test_export_loads_in_trimesh_with_ribbon_attributes(tmp_path, name):
     assert set(attrs) == {"POSITION", "NORMAL", "TANGENT", "TEXCOORD_0", "COLOR_0", "JOINTS_0", "WEIGHTS_0"}
     assert doc["scenes"][0]["extras"]["shading"]["specular"]["shininess"] > 0
     scene = trimesh.load(out, force="scene")
-    assert len(scene.geometry) == 2
+    assert len(scene.geometry) == sum(len(m["primitives"]) for m in doc["meshes"]) == 3  # flat and crossing ribbons, head
     total = sum(len(g.vertices) for g in scene.geometry.values())
     assert total == info["vertices"]
 
@@ -154,7 +154,9 @@ def test_the_glb_holds_the_toon_tones_the_head_and_the_style_itself(tmp_path):
     np.testing.assert_allclose(radius, 0.09, rtol=1e-5)
     skin = np.asarray(sh.skin_tones.colors[0], np.float64)
     skin = np.where(skin <= 0.04045, skin / 12.92, ((skin + 0.055) / 1.055) ** 2.4)
-    np.testing.assert_allclose(head["COLOR_0"][:, :3], np.broadcast_to(skin, (len(radius), 3)), atol=1e-6)
+    base = doc["materials"][doc["meshes"][1]["primitives"][0]["material"]]["pbrMetallicRoughness"]["baseColorFactor"]
+    np.testing.assert_allclose(np.asarray(base[:3]) * head["COLOR_0"][:, :3], np.broadcast_to(skin, (len(radius), 3)),
+                               atol=1e-6)
     assert len(head["indices"]) % 3 == 0 and head["indices"].max() < len(radius)
 
     embedded = doc["scenes"][0]["extras"]["diffhair_style"]

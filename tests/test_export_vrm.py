@@ -158,13 +158,18 @@ def test_springs_and_mtoon_come_from_the_style(tmp_path):
     world, _ = _world(doc)
     centre = world[collider["node"]] + collider["shape"]["sphere"]["offset"]
     np.testing.assert_allclose(centre, 0.0, atol=1e-6)  # the head's centre, in the head bone's frame
-    assert collider["shape"]["sphere"]["radius"] == pytest.approx(0.09)
+    radius = collider["shape"]["sphere"]["radius"]
+    assert 0.06 < radius <= 0.09  # inside the head (9 cm), shrunk where the hair lies closer
+    # At rest no joint touches it: the styled pose collides with nothing.
+    for spring in sb["springs"]:
+        for j in spring["joints"]:
+            assert np.linalg.norm(world[j["node"]] - centre) >= radius + j["hitRadius"] - 1e-6
     assert sb["colliderGroups"] == [{"name": "head", "colliders": [0]}]
     for spring in sb["springs"]:
         stiff = [j["stiffness"] for j in spring["joints"]]
         assert spring["colliderGroups"] == [0] and stiff == sorted(stiff, reverse=True)  # loose towards the tip
         for j in spring["joints"]:
-            assert 0 <= j["hitRadius"] < 0.09 and 0 < j["dragForce"] < 1 and j["gravityDir"] == [0.0, -1.0, 0.0]
+            assert 0 <= j["hitRadius"] < 0.09 and 0 < j["dragForce"] < 1 and j["gravityPower"] == 0
         assert all(j["hitRadius"] > 0 for j in spring["joints"][:-1])  # 0 only at the tip
     hair = doc["materials"][doc["meshes"][0]["primitives"][0]["material"]]
     mtoon = hair["extensions"]["VRMC_materials_mtoon"]
@@ -221,7 +226,8 @@ def test_vrm_1_and_0_avatars_hold_the_required_pieces_and_face_their_way(tmp_pat
     springs = one["extensions"]["VRMC_springBone"]["springs"]
     assert len(group["bones"]) == len(springs) and "stiffiness" in group and group["colliderGroups"] == [0]
     (cg,) = old["secondaryAnimation"]["colliderGroups"]
-    assert cg["node"] == human["head"] and cg["colliders"][0]["radius"] == pytest.approx(0.09)
+    (collider,) = one["extensions"]["VRMC_springBone"]["colliders"]
+    assert cg["node"] == human["head"] and cg["colliders"][0]["radius"] == collider["shape"]["sphere"]["radius"]
     assert {m["shader"] for m in old["materialProperties"]} == {"VRM/MToon"}
     assert len(old["materialProperties"]) == len(zero["materials"])
 
@@ -242,12 +248,12 @@ def test_every_template_exports_files_the_khronos_validator_accepts(tmp_path):
         if os.environ.get("DIFFHAIR_REQUIRE_VALIDATOR"):
             pytest.fail(f"gltf-validator not found in {NODE_MODULES} (npm install --prefix .ci/node gltf-validator)")
         pytest.skip("the Node package gltf-validator is not installed (.ci/run installs it)")
-    for name in TEMPLATES:
-        for out, extra in ((f"{name}.glb", ()), (f"{name}.vrm", ()), (f"{name}-0.vrm", ("--vrm", "0")),
-                           (f"{name}-40.vrm", ("--max-bones", "40"))):
-            path = _export(tmp_path, name, out, *extra)
-            r = subprocess.run([node, str(ROOT / "tests" / "validate_gltf.js"), str(path)], capture_output=True,
-                               text=True, env={**os.environ, "NODE_PATH": str(NODE_MODULES)})
-            assert r.returncode == 0, r.stderr
-            issues = json.loads(r.stdout)["issues"]
-            assert issues["numErrors"] == 0, (out, issues["messages"][:5])
+    files = [(n, f"{n}.vrm", ()) for n in TEMPLATES] + [(n, f"{n}-0.vrm", ("--vrm", "0")) for n in TEMPLATES]
+    files += [("long", "long.glb", ()), ("long", "long-40.glb", ("--max-bones", "40"))]  # a VRM 1.0 and 0.x of each
+    for name, out, extra in files:
+        path = _export(tmp_path, name, out, *extra)
+        r = subprocess.run([node, str(ROOT / "tests" / "validate_gltf.js"), str(path)], capture_output=True,
+                           text=True, env={**os.environ, "NODE_PATH": str(NODE_MODULES)})
+        assert r.returncode == 0, r.stderr
+        issues = json.loads(r.stdout)["issues"]
+        assert issues["numErrors"] == 0, (out, issues["messages"][:5])

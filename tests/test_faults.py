@@ -49,14 +49,20 @@ def test_fits_stopped_at_random_moments_resume_to_the_same_quality(tmp_path):
     moments = [(signal.SIGTERM, rng.uniform(0.1, 0.95)), (signal.SIGINT, rng.uniform(0.1, 0.95))]
     resumed = []
     for k, (sig, fraction) in enumerate(moments):
-        out = tmp_path / f"cut{k}"
-        proc = _fit(out)
-        time.sleep(fraction * took)
-        proc.send_signal(sig)
-        _, err = proc.communicate(timeout=900)
-        case = f"{sig.name} at {fraction:.2f} of {took:.0f} s: rc {proc.returncode}, {err.strip()[-300:]}"
-        assert "Traceback" not in err, case
-        if proc.returncode == 0:  # it finished first
+        # A fit on a machine busier than during the timed run may finish before its moment: then
+        # the moment is drawn again earlier (up to three tries), so the stop lands mid-fit.
+        for attempt in range(3):
+            out = tmp_path / f"cut{k}-{attempt}"
+            proc = _fit(out)
+            time.sleep(fraction * took)
+            proc.send_signal(sig)
+            _, err = proc.communicate(timeout=900)
+            case = f"{sig.name} at {fraction:.2f} of {took:.0f} s: rc {proc.returncode}, {err.strip()[-300:]}"
+            assert "Traceback" not in err, case
+            if proc.returncode != 0:
+                break
+            fraction *= 0.5  # it finished first
+        if proc.returncode == 0:
             continue
         assert proc.returncode in (130, -sig), case  # -sig: the signal came before diffhair set its handler
         if not (out / "checkpoint.npz").exists():

@@ -44,11 +44,11 @@ def point_fractions(points: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray,
     return at_point / np.maximum(cum[:, -1:], 1e-12), curve, cum
 
 
-def lit_and_shade(shading: ShadingParams) -> tuple[np.ndarray, np.ndarray, float]:
-    """The two tones a two-tone toon shader (MToon) keeps of the ramp: the lit colour (the
-    top tone), the shade colour (the tone under it) and the N.L where one gives way to the other."""
-    colors = np.asarray(shading.hair_colors, np.float64)
-    return colors[-1], colors[-2], float(np.asarray(shading.hair_thresholds)[-1])
+def lit_and_shade(thresholds, colors) -> tuple[np.ndarray, np.ndarray, float]:
+    """The two tones a two-tone toon shader (MToon) keeps of a ramp: the lit colour (the top
+    tone), the shade colour (the tone under it) and the N.L where one gives way to the other."""
+    colors = np.asarray(colors, np.float64)
+    return colors[-1], colors[-2], float(np.asarray(thresholds)[-1])
 
 
 def srgb_to_linear(c) -> np.ndarray:

@@ -30,8 +30,11 @@ _FLOAT, _UINT16, _UINT32 = 5126, 5123, 5125
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
 
 
-def hair_ribbons(style: Style) -> dict[str, np.ndarray]:
-    """Vertex arrays and triangle indices of every strand's ribbon."""
+def hair_ribbons(style: Style, crossed: bool = False) -> dict[str, np.ndarray]:
+    """Vertex arrays and triangle indices of every strand's ribbon; ``crossed``: each strand a
+    second ribbon across the first (in its T-N plane), after all the first ones, so the lock
+    keeps its width from any side, as the renderer's camera-facing billboards do (a single flat
+    ribbon on the scalp is seen edge-on at the silhouette). Both carry the particle's normal."""
     layout, hair, shading = build(style)
     p = particles(layout, hair)
     pos, tan, nor = (np.asarray(a, np.float64) for a in (p.position, p.tangent, p.normal))
@@ -55,8 +58,14 @@ def hair_ribbons(style: Style) -> dict[str, np.ndarray]:
             continue
         i = 2 * (a + np.arange(n - 1))
         quads.append(np.stack([i, i + 1, i + 2, i + 1, i + 3, i + 2], axis=1))
-    return {"POSITION": positions, "NORMAL": normals, "TANGENT": tangents, "TEXCOORD_0": texcoords,
-            "COLOR_0": colors, "indices": np.concatenate(quads).reshape(-1)}
+    indices = np.concatenate(quads).reshape(-1)
+    out = {"POSITION": positions, "NORMAL": normals, "TANGENT": tangents, "TEXCOORD_0": texcoords, "COLOR_0": colors}
+    if crossed:
+        across = 0.5 * width[:, None] * nor
+        out = {k: np.concatenate([v, v]) for k, v in out.items()}
+        out["POSITION"][2 * len(pos):] = np.stack([pos - across, pos + across], axis=1).reshape(-1, 3)
+        indices = np.concatenate([indices, indices + 2 * len(pos)])
+    return {**out, "indices": indices}
 
 
 def head_sphere(center, radius: float, color, rings: int = 24, segments: int = 48) -> dict[str, np.ndarray]:
@@ -162,11 +171,11 @@ class Skinned:
         layout, hair, shading = build(style)
         self.style, self.frame, self.shading = style, frame, shading
         self.rig: Rig = hair_rig(layout, hair, max_bones)
-        ribbons = hair_ribbons(style)
+        ribbons = hair_ribbons(style, crossed=True)
         # The material's base colour is the ramp's lit tone (MToon's lit colour: MToon readers
         # ignore vertex colours); COLOR_0 scales it to each vertex's tone, so a plain glTF viewer
         # shows the ramp's tones. glTF's colours are linear, the style's sRGB.
-        self.lit = srgb_to_linear(lit_and_shade(shading)[0])
+        self.lit = srgb_to_linear(lit_and_shade(shading.hair_thresholds, shading.hair_colors)[0])
         tones = srgb_to_linear(ribbons["COLOR_0"][:, :3])
         ribbons["COLOR_0"][:, :3] = np.clip(tones / np.maximum(self.lit, 1e-6), 0.0, 1.0)
         ribbons["POSITION"] = frame.point(ribbons["POSITION"])
@@ -194,17 +203,28 @@ class Skinned:
         ibm = np.tile(np.eye(4), (len(world), 1, 1))
         ibm[:, 3, :3] = -world  # column-major: the translation is the fourth column
         particle_joints = 1 + self.rig.skin_joints  # 0 is the head bone
-        ribbons["JOINTS_0"] = np.repeat(np.concatenate([particle_joints, np.zeros_like(particle_joints)], axis=1), 2, axis=0)
-        ribbons["WEIGHTS_0"] = np.repeat(np.concatenate([self.rig.skin_weights, np.zeros_like(self.rig.skin_weights)],
-                                                        axis=1), 2, axis=0)
+        per_vertex = lambda a: np.tile(np.repeat(np.concatenate([a, np.zeros_like(a)], axis=1), 2, axis=0), (2, 1))  # noqa: E731
+        ribbons["JOINTS_0"] = per_vertex(particle_joints)  # two vertices a particle, in each of the two ribbons
+        ribbons["WEIGHTS_0"] = per_vertex(self.rig.skin_weights)
         self.buf = _Buffer()
         self.skins = [{"name": "hair", "joints": skin_nodes, "skeleton": self.head_node,
                        "inverseBindMatrices": self.buf.add(ibm.reshape(len(world), 16), "MAT4", target=False)}]
         self.materials: list[dict] = []
-        self.meshes = [{"name": "hair", "primitives": [_primitive(self.buf, ribbons, self._material("hair"))]}]
+        # The flat ribbons and the crossing ones apart: MToon's outline (an inverted hull along the
+        # normals) suits the flat ribbons; on the crossing ones, whose normals lie in their own
+        # plane, it would draw black fins, so their material has none.
+        half = len(ribbons["POSITION"]) // 2
+        flat = {k: v[:half] for k, v in ribbons.items() if k != "indices"}
+        cross = {k: v[half:] for k, v in ribbons.items() if k != "indices"}
+        n_flat = len(ribbons["indices"]) // 2
+        flat["indices"], cross["indices"] = ribbons["indices"][:n_flat], ribbons["indices"][n_flat:] - half
+        self.meshes = [{"name": "hair", "primitives": [_primitive(self.buf, flat, self._material("hair")),
+                                                       _primitive(self.buf, cross, self._material("hair_cross"))]}]
         sphere = head_sphere(np.zeros(3), style.head_radius * frame.scale, style.shading.skin_tones.colors[0])
         sphere["NORMAL"] = frame.vector(sphere["NORMAL"])
-        sphere["COLOR_0"][:, :3] = srgb_to_linear(sphere["COLOR_0"][:, :3])
+        self.skin_lit = srgb_to_linear(lit_and_shade(shading.skin_thresholds, shading.skin_colors)[0])
+        sphere["COLOR_0"][:, :3] = np.clip(srgb_to_linear(sphere["COLOR_0"][:, :3]) / np.maximum(self.skin_lit, 1e-6),
+                                           0.0, 1.0)
         self.meshes.append({"name": "head", "primitives": [_primitive(self.buf, sphere, self._material("skin"))]})
         self.hair_node = self._node("hair", None, mesh=0, skin=0)
         self.head_centre = frame.point(style.head_center) - head_at  # in the head bone's frame
@@ -222,8 +242,9 @@ class Skinned:
         return len(self.nodes) - 1
 
     def _material(self, name: str) -> int:
-        base = self.lit if name == "hair" else np.ones(3)  # the head's vertex colour is its skin tone
-        self.materials.append({"name": name, "doubleSided": name == "hair", "pbrMetallicRoughness": {
+        hair = name.startswith("hair")
+        base = self.lit if hair else self.skin_lit  # the ramps' lit tones (COLOR_0 scales them)
+        self.materials.append({"name": name, "doubleSided": hair, "pbrMetallicRoughness": {
             "baseColorFactor": [*map(float, base), 1.0], "metallicFactor": 0.0, "roughnessFactor": 1.0}})
         return len(self.materials) - 1
 

@@ -12,9 +12,13 @@ and are documented in docs/export.md:
 - stiffness: the animation's shape spring, which pulls a particle back to the styled pose and
   weakens towards the tip as (1 - t)^2 + 0.02, scaled to VRM's default stiffness 1 at the root;
 - drag: the animation's velocity damping over one frame at 60 frames a second;
-- gravity: small, as the styled pose already hangs under gravity (the animation applies only
-  the change of gravity when the head tilts);
-- hit radius: half the lock's width at the joint.
+- gravity: none. The styled pose already hangs under gravity, and the animation applies only
+  the change of gravity when the head tilts, which VRM's springs cannot express; a constant
+  gravity on top of the pose would make the styled hair droop;
+- hit radius: half the lock's width at the joint;
+- the head collider: the head sphere, shrunk where a joint (with its hit radius) would be inside
+  it at rest, so that the styled pose collides with nothing (a collider that pushed the rest pose
+  out would puff the hair up; the animation keeps the rest pose collision-free the same way).
 """
 
 from __future__ import annotations
@@ -31,8 +35,8 @@ from .common import point_fractions
 DAMPING = 4.0
 #: Joints of a chain when strands are gathered into clumps under a budget.
 CLUMP_JOINTS = 5
-#: gravityPower of every joint: the styled pose already hangs, so only a slight sag.
-GRAVITY_POWER = 0.05
+#: gravityPower of every joint: the styled pose already hangs under gravity (see above).
+GRAVITY_POWER = 0.0
 
 
 @dataclass
@@ -43,6 +47,7 @@ class Rig:
     chain_of_strand: np.ndarray  # (s,) the chain each strand follows
     stiffness: np.ndarray  # (j,) spring stiffness per joint
     hit_radius: np.ndarray  # (j,) diffhair units
+    head_radius: float  # the head collider's radius, diffhair units
     drag: float
     gravity_power: float
     skin_joints: np.ndarray  # (n, 2) the two joints each particle follows
@@ -132,6 +137,8 @@ def hair_rig(layout: HairLayout, hair: HairParams, max_bones: int | None = None)
         skin_joints[mine] = np.stack([chains[c][i], chains[c][i + 1]], axis=1)
         skin_weights[mine] = np.stack([1.0 - w, w], axis=1)
     assert np.all(chain_of_strand[strand] >= 0)
-    return Rig(positions, chains, chain_fractions, chain_of_strand, stiffness, hit_radius,
+    clearance = np.linalg.norm(positions - np.asarray(layout.head_center), axis=1) - hit_radius
+    head_radius = float(min(float(layout.head_radius), clearance.min()))
+    return Rig(positions, chains, chain_fractions, chain_of_strand, stiffness, hit_radius, head_radius,
                drag=float(1.0 - np.exp(-DAMPING / 60.0)), gravity_power=GRAVITY_POWER,
                skin_joints=skin_joints, skin_weights=skin_weights)

@@ -56,16 +56,19 @@ def humanoid_skeleton(style: Style, frame: Frame) -> list[Bone]:
     return bones
 
 
-def _tones(model: Skinned) -> tuple[list[float], list[float], float]:
-    """MToon's lit colour, shade colour and shading shift (N.L + shift = 0 at the ramp's top threshold)."""
-    lit, shade, top = lit_and_shade(model.shading)
+def _tones(model: Skinned, part: str = "hair") -> tuple[list[float], list[float], float]:
+    """MToon's lit colour, shade colour and shading shift (N.L + shift = 0 at the ramp's top
+    threshold) of the hair's or the skin's ramp (sRGB)."""
+    sh = model.shading
+    ramp = (sh.hair_thresholds, sh.hair_colors) if part == "hair" else (sh.skin_thresholds, sh.skin_colors)
+    lit, shade, top = lit_and_shade(*ramp)
     return [*map(float, lit)], [*map(float, shade)], float(np.clip(-top, -1.0, 1.0))
 
 
-def _mtoon_1(model: Skinned) -> dict:
+def _mtoon_1(model: Skinned, part: str = "hair") -> dict:
     """Every factor written (the schema, its README and three-vrm disagree on several defaults);
     colours linear, as glTF's are. No rim light, matcap or UV animation: the paper has none."""
-    _, shade, shift = _tones(model)
+    _, shade, shift = _tones(model, part)
     linear = lambda c: [*map(float, srgb_to_linear(c))]  # noqa: E731
     return {"specVersion": "1.0", "transparentWithZWrite": False, "renderQueueOffsetNumber": 0,
             "shadeColorFactor": linear(shade), "shadingShiftFactor": shift, "shadingToonyFactor": TOONY,
@@ -87,14 +90,18 @@ def _springs_1(model: Skinned) -> dict:
              "dragForce": rig.drag} for j in chain]})
     return {"specVersion": "1.0",
             "colliders": [{"node": model.head_node, "shape": {"sphere": {
-                "offset": [*map(float, model.head_centre)], "radius": float(model.style.head_radius * frame.scale)}}}],
+                "offset": [*map(float, model.head_centre)], "radius": float(rig.head_radius * frame.scale)}}}],
             "colliderGroups": [{"name": "head", "colliders": [0]}],
             "springs": springs}
 
 
 def add_hair_extensions(model: Skinned, extensions: dict, used: list[str]) -> tuple[dict, list[str]]:
     """Spring bones and MToon on the hair (VRM 1.0's extensions, which a plain .glb carries too)."""
-    model.materials[0].setdefault("extensions", {})["VRMC_materials_mtoon"] = _mtoon_1(model)
+    for material in model.materials:  # hair, hair_cross (no outline), skin (the head)
+        mtoon = _mtoon_1(model, "skin" if material["name"] == "skin" else "hair")
+        if material["name"] == "hair_cross":
+            mtoon.update(outlineWidthMode="none", outlineWidthFactor=0.0)
+        material.setdefault("extensions", {})["VRMC_materials_mtoon"] = mtoon
     return {**extensions, "VRMC_springBone": _springs_1(model)}, [*used, "VRMC_springBone", "VRMC_materials_mtoon"]
 
 
@@ -140,10 +147,14 @@ def _vrm_0(model: Skinned, skeleton: list[Bone]) -> dict:
         "vectorProperties": {"_Color": [*lit, 1.0], "_ShadeColor": [*shade, 1.0], "_EmissionColor": [0.0, 0.0, 0.0, 1.0],
                              "_OutlineColor": ink, "_RimColor": [0.0, 0.0, 0.0, 1.0], "_MainTex": [0.0, 0.0, 1.0, 1.0]},
         "textureProperties": {}, "keywordMap": {}, "tagMap": {"RenderType": "Opaque"}}
-    skin = [*map(float, model.style.shading.skin_tones.colors[0]), 1.0]
+    cross_material = {**hair_material, "name": "hair_cross",
+                      "floatProperties": {**hair_material["floatProperties"], "_OutlineWidthMode": 0.0}}
+    skin_lit, skin_shade, skin_shift = _tones(model, "skin")
     skin_material = {**hair_material, "name": "skin",
-                     "floatProperties": {**hair_material["floatProperties"], "_CullMode": 2.0, "_OutlineWidthMode": 0.0},
-                     "vectorProperties": {**hair_material["vectorProperties"], "_Color": skin, "_ShadeColor": skin}}
+                     "floatProperties": {**hair_material["floatProperties"], "_CullMode": 2.0, "_ShadeShift": skin_shift},
+                     "vectorProperties": {**hair_material["vectorProperties"], "_Color": [*skin_lit, 1.0],
+                                          "_ShadeColor": [*skin_shade, 1.0]}}
+    by_name = {"hair": hair_material, "hair_cross": cross_material, "skin": skin_material}
     return {
         "exporterVersion": "diffhair", "specVersion": "0.0",
         "meta": {"title": model.style.name, "version": "1", "author": "diffhair", "contactInformation": "",
@@ -159,8 +170,8 @@ def _vrm_0(model: Skinned, skeleton: list[Bone]) -> dict:
         "blendShapeMaster": {"blendShapeGroups": []},
         "secondaryAnimation": {"boneGroups": [group], "colliderGroups": [
             {"node": model.head_node, "colliders": [{"offset": _vec(model.head_centre, unity=True),
-                                                      "radius": float(model.style.head_radius * frame.scale)}]}]},
-        "materialProperties": [hair_material, skin_material]}
+                                                      "radius": float(rig.head_radius * frame.scale)}]}]},
+        "materialProperties": [by_name[m["name"]] for m in model.materials]}
 
 
 def export_vrm(style: Style, out: str | Path, version: int = 1, max_bones: int | None = None) -> dict:
