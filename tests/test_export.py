@@ -37,7 +37,7 @@ def test_export_loads_in_trimesh_with_ribbon_attributes(tmp_path, name):
     info = export_glb(template(name), out)
     doc = _gltf_json(out)
     attrs = doc["meshes"][0]["primitives"][0]["attributes"]
-    assert set(attrs) == {"POSITION", "NORMAL", "TANGENT", "TEXCOORD_0", "COLOR_0", "JOINTS_0", "WEIGHTS_0"}
+    assert set(attrs) == {"POSITION", "NORMAL", "TANGENT", "TEXCOORD_0", "TEXCOORD_1", "COLOR_0", "JOINTS_0", "WEIGHTS_0"}
     assert doc["scenes"][0]["extras"]["shading"]["specular"]["shininess"] > 0
     scene = trimesh.load(out, force="scene")
     assert len(scene.geometry) == sum(len(m["primitives"]) for m in doc["meshes"]) == 3  # flat and crossing ribbons, head

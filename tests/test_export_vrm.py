@@ -110,11 +110,11 @@ def test_the_skin_is_the_ribbons_at_rest_and_a_strand_follows_its_own_chain(tmp_
         used = {chain_of[joints[j]] for j, w in zip(hair["JOINTS_0"][a:b].ravel(), hair["WEIGHTS_0"][a:b].ravel())
                 if w > 0}
         assert len(used) == 1
-        # Blended, not rigid: down the strand (TEXCOORD_0's t) the place between its two joints
+        # Blended, not rigid: down the strand (TEXCOORD_1's t) the place between its two joints
         # (the first's place plus the second's weight) grows smoothly from the root to the tip.
         j, w = hair["JOINTS_0"][a:b:2], hair["WEIGHTS_0"][a:b:2]
         along = np.array([place[joints[j0]] for j0 in j[:, 0]]) + w[:, 1]
-        assert np.all(np.diff(hair["TEXCOORD_0"][a:b:2, 0]) > 0) and np.all(np.diff(along) >= -1e-6)
+        assert np.all(np.diff(hair["TEXCOORD_1"][a:b:2, 0]) > 0) and np.all(np.diff(along) >= -1e-6)
         assert along[0] == 0 and along[-1] == pytest.approx(len(springs[used.pop()]["joints"]) - 1)
         assert np.diff(along).max() < 0.9 and np.mean(np.abs(along - np.round(along)) > 1e-3) > 0.5, along
 
@@ -257,3 +257,42 @@ def test_every_template_exports_files_the_khronos_validator_accepts(tmp_path):
         assert r.returncode == 0, r.stderr
         issues = json.loads(r.stdout)["issues"]
         assert issues["numErrors"] == 0, (out, issues["messages"][:5])
+
+
+def test_the_highlight_strips_are_baked_into_the_hair_s_emissive_texture(tmp_path):
+    """MToon has no hair-highlight slot: the strips the renderer draws (merged points that a
+    link joins; lone points are not drawn) are bands of an emissive atlas, one row block a strand,
+    in the highlight's colour."""
+    import io
+
+    from PIL import Image
+
+    from diffhair import build
+    from diffhair.constants import max_groups
+    from diffhair.model import particles
+    from diffhair.render.highlight import link_groups, specular_groups
+
+    path = _export(tmp_path, "long", "long.glb")
+    doc, accessor = _glb_accessors(path)
+    style = template("long")
+    for material in doc["materials"][:2]:  # hair, hair_cross
+        assert material["emissiveTexture"] == {"index": 0, "texCoord": 0}
+        np.testing.assert_allclose(material["emissiveFactor"], _linear(style.shading.specular.color))
+    view = doc["bufferViews"][doc["images"][0]["bufferView"]]
+    data = path.read_bytes()
+    json_length = int.from_bytes(data[12:16], "little")
+    png = data[28 + json_length + view["byteOffset"]:28 + json_length + view["byteOffset"] + view["byteLength"]]
+    atlas = np.asarray(Image.open(io.BytesIO(png)).convert("L")) > 127
+    layout, hair, shading = build(style)
+    rows = atlas.reshape(layout.n_strands, -1, atlas.shape[1])
+    lit = np.flatnonzero(rows.any(axis=(1, 2)))
+    groups = specular_groups(layout, particles(layout, hair), shading, 0.005, max_groups(layout.n_strands))
+    length = np.asarray(link_groups(layout, groups, shading.link_distance).length)
+    in_strips = np.unique(np.asarray(groups.strand)[np.asarray(groups.valid) & (length >= 2)])
+    assert len(lit) > 0 and set(lit) == set(in_strips)
+    assert 0.005 < atlas.mean() < 0.3  # bands, not whole strands
+    # The ribbons' first UV set reads each strand's own rows.
+    _, meshes = _glb_arrays(path)
+    uv = meshes["hair"]["TEXCOORD_0"]
+    strand_of_vertex = np.floor(uv[:, 1] * layout.n_strands).astype(int)
+    np.testing.assert_array_equal(strand_of_vertex, np.repeat(np.asarray(layout.strand), 2))

@@ -13,7 +13,12 @@ const [url, outDir] = process.argv.slice(2);  // url: the page (with ?still: no 
     const page = await browser.newPage({ viewport: { width: 1024, height: 1024 } });
     page.on("console", (m) => { if (m.type() === "error") errors.push(m.text()); });
     page.on("pageerror", (e) => errors.push(String(e)));
-    page.on("requestfailed", (r) => errors.push(`request failed: ${r.url()} (${r.failure() && r.failure().errorText})`));
+    // A request Chromium cancels itself (net::ERR_ABORTED, seen for a second fetch of the model
+    // while the first was read) is not a failure of the page; any other is.
+    page.on("requestfailed", (r) => {
+      const why = r.failure() && r.failure().errorText;
+      if (why !== "net::ERR_ABORTED") errors.push(`request failed: ${r.url()} (${why})`);
+    });
     await page.goto(url);
     await page.waitForFunction(() => window.diffhair && window.diffhair.ready, null, { timeout: 90000 });
     const canvas = page.locator("canvas");

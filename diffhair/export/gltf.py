@@ -13,17 +13,20 @@ Written by hand with numpy and struct: the format is small, and no dependency is
 
 from __future__ import annotations
 
+import io
 import json
 import struct
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from PIL import Image
 
 from ..io import atomic_write_bytes
 from ..model import build, particles
 from ..style import Style, style_to_dict
 from .common import HEAD_RADIUS_M, checked_out, lit_and_shade, lit_tones, srgb_to_linear
+from .highlight import atlas_texcoords, highlight_atlas
 from .rig import Rig, hair_rig
 
 _FLOAT, _UINT16, _UINT32 = 5126, 5123, 5125
@@ -91,6 +94,14 @@ class _Buffer:
         self.views: list[dict] = []
         self.accessors: list[dict] = []
 
+    def add_bytes(self, data: bytes) -> int:
+        """A bufferView of raw bytes (an embedded image)."""
+        while len(self.data) % 4:
+            self.data.append(0)
+        self.views.append({"buffer": 0, "byteOffset": len(self.data), "byteLength": len(data)})
+        self.data += data
+        return len(self.views) - 1
+
     def add(self, array: np.ndarray, kind: str, indices: bool = False, dtype=np.float32, target: bool = True) -> int:
         dtype = np.uint32 if indices else dtype
         arr = np.ascontiguousarray(array, dtype)
@@ -113,7 +124,8 @@ class _Buffer:
         return len(self.accessors) - 1
 
 
-_TYPES = {"POSITION": "VEC3", "NORMAL": "VEC3", "TANGENT": "VEC4", "TEXCOORD_0": "VEC2", "COLOR_0": "VEC4",
+_TYPES = {"POSITION": "VEC3", "NORMAL": "VEC3", "TANGENT": "VEC4", "TEXCOORD_0": "VEC2", "TEXCOORD_1": "VEC2",
+          "COLOR_0": "VEC4",
           "JOINTS_0": "VEC4", "WEIGHTS_0": "VEC4"}
 
 
@@ -172,6 +184,12 @@ class Skinned:
         self.style, self.frame, self.shading = style, frame, shading
         self.rig: Rig = hair_rig(layout, hair, max_bones)
         ribbons = hair_ribbons(style, crossed=True)
+        # The highlight strips, baked into an atlas (export/highlight.py) read through TEXCOORD_0,
+        # as MToon readers take textures from the first UV set; (t along, u across) moves to TEXCOORD_1.
+        atlas, owner = highlight_atlas(layout, hair, shading)
+        half = len(ribbons["POSITION"]) // 2
+        ribbons["TEXCOORD_1"] = ribbons["TEXCOORD_0"]
+        ribbons["TEXCOORD_0"] = np.tile(atlas_texcoords(layout, owner, ribbons["TEXCOORD_1"][:half]), (2, 1))
         # The material's base colour is the ramp's lit tone (MToon's lit colour: MToon readers
         # ignore vertex colours); COLOR_0 scales it to each vertex's tone, so a plain glTF viewer
         # shows the ramp's tones. glTF's colours are linear, the style's sRGB.
@@ -207,6 +225,11 @@ class Skinned:
         ribbons["JOINTS_0"] = per_vertex(particle_joints)  # two vertices a particle, in each of the two ribbons
         ribbons["WEIGHTS_0"] = per_vertex(self.rig.skin_weights)
         self.buf = _Buffer()
+        png = io.BytesIO()
+        Image.fromarray(atlas, "L").convert("RGB").save(png, format="PNG")
+        self.images = [{"name": "highlight", "bufferView": self.buf.add_bytes(png.getvalue()), "mimeType": "image/png"}]
+        self.highlight_texture = 0
+        self.highlight_color = srgb_to_linear(shading.spec_color)
         self.skins = [{"name": "hair", "joints": skin_nodes, "skeleton": self.head_node,
                        "inverseBindMatrices": self.buf.add(ibm.reshape(len(world), 16), "MAT4", target=False)}]
         self.materials: list[dict] = []
@@ -246,6 +269,9 @@ class Skinned:
         base = self.lit if hair else self.skin_lit  # the ramps' lit tones (COLOR_0 scales them)
         self.materials.append({"name": name, "doubleSided": hair, "pbrMetallicRoughness": {
             "baseColorFactor": [*map(float, base), 1.0], "metallicFactor": 0.0, "roughnessFactor": 1.0}})
+        if hair:  # the baked highlight strips, in the highlight's colour
+            self.materials[-1].update(emissiveTexture={"index": self.highlight_texture, "texCoord": 0},
+                                      emissiveFactor=[*map(float, self.highlight_color)])
         return len(self.materials) - 1
 
     def document(self, extensions: dict, extensions_used: list[str]) -> tuple[dict, bytes]:
@@ -256,6 +282,9 @@ class Skinned:
             "scenes": [{"name": self.style.name, "nodes": self.roots,
                         "extras": {"shading": doc["shading"], "diffhair_style": doc}}],
             "nodes": self.nodes, "meshes": self.meshes, "skins": self.skins, "materials": self.materials,
+            "images": self.images, "textures": [{"sampler": 0, "source": 0}],
+            # Nearest texels: each strand's rows of the atlas stay its own.
+            "samplers": [{"magFilter": 9728, "minFilter": 9728, "wrapS": 33071, "wrapT": 33071}],
             "accessors": self.buf.accessors, "bufferViews": self.buf.views,
             "buffers": [{"byteLength": len(self.buf.data)}],
         }

@@ -59,8 +59,8 @@ function frame() {
   const dt = Math.min(clock.getDelta(), 1 / 20);
   const t = clock.elapsedTime;
   if (config.wind) {
-    // A sway of the head (a few degrees, about half a second a swing) that the springs follow.
-    wind.setFromEuler(new THREE.Euler(0.05 * Math.sin(2.1 * t), 0.12 * Math.sin(1.3 * t), 0.08 * Math.sin(1.7 * t)));
+    // A gentle sway of the head (one to three degrees) that the springs follow.
+    wind.setFromEuler(new THREE.Euler(0.02 * Math.sin(2.1 * t), 0.05 * Math.sin(1.3 * t), 0.03 * Math.sin(1.7 * t)));
     head.quaternion.copy(rest).multiply(wind);
   }
   scene.updateMatrixWorld();
