@@ -61,19 +61,30 @@ def test_ribbons_lie_in_the_tangent_plane_and_face_out():
     assert uv[:, 0].min() == 0.0 and uv[:, 0].max() == 1.0 and set(np.unique(uv[:, 1])) == {0.0, 1.0}
 
 
-def test_export_passes_the_khronos_validator(tmp_path):
+def validator():
+    """A function giving the Khronos validator's ``issues`` of a file; the test skips without
+    the validator, or fails where it must run (.ci/run installs it)."""
     node = shutil.which("node")
     if node is None or not (NODE_MODULES / "gltf-validator").is_dir():
         if os.environ.get("DIFFHAIR_REQUIRE_VALIDATOR"):
             pytest.fail(f"gltf-validator not found in {NODE_MODULES} (npm install --prefix .ci/node gltf-validator)")
         pytest.skip("the Node package gltf-validator is not installed (.ci/run installs it)")
+
+    def issues(path: Path) -> dict:
+        r = subprocess.run([node, str(ROOT / "tests" / "validate_gltf.js"), str(path)], capture_output=True,
+                           text=True, env={**os.environ, "NODE_PATH": str(NODE_MODULES)})
+        assert r.returncode == 0, r.stderr
+        return json.loads(r.stdout)["issues"]
+
+    return issues
+
+
+def test_export_passes_the_khronos_validator(tmp_path):
+    validate = validator()
     out = tmp_path / "long.glb"
     assert main(["export", str(_style(tmp_path, "long")), "--out", str(out)]) == 0
-    r = subprocess.run([node, str(ROOT / "tests" / "validate_gltf.js"), str(out)], capture_output=True, text=True,
-                       env={**os.environ, "NODE_PATH": str(NODE_MODULES)})
-    assert r.returncode == 0, r.stderr
-    report = json.loads(r.stdout)
-    assert report["issues"]["numErrors"] == 0, report["issues"]["messages"][:5]
+    issues = validate(out)
+    assert issues["numErrors"] == 0, issues["messages"][:5]
 
 
 def _style(tmp_path: Path, name: str) -> Path:

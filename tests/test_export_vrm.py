@@ -3,10 +3,6 @@ read back here from their bytes, not through the exporter: the skin reproduces t
 ribbons at rest and moves a strand with its own chain only; the springs, colliders, humanoid,
 meta and MToon hold what the VRM specifications require; every file passes the Khronos validator."""
 
-import json
-import os
-import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +14,7 @@ from diffhair.export import hair_ribbons
 from diffhair.style import save_style
 from diffhair.templates import TEMPLATES
 
-from .test_export import NODE_MODULES, ROOT, _glb_accessors, _glb_arrays
+from .test_export import _glb_accessors, _glb_arrays, validator
 
 #: VRM 1.0's required human bones (VRMC_vrm humanoid), and VRM 0.x's.
 REQUIRED_1 = {"hips", "spine", "head", "leftUpperArm", "leftLowerArm", "leftHand", "rightUpperArm", "rightLowerArm",
@@ -243,19 +239,11 @@ def test_vrm_1_and_0_avatars_hold_the_required_pieces_and_face_their_way(tmp_pat
 
 
 def test_every_template_exports_files_the_khronos_validator_accepts(tmp_path):
-    node = shutil.which("node")
-    if node is None or not (NODE_MODULES / "gltf-validator").is_dir():
-        if os.environ.get("DIFFHAIR_REQUIRE_VALIDATOR"):
-            pytest.fail(f"gltf-validator not found in {NODE_MODULES} (npm install --prefix .ci/node gltf-validator)")
-        pytest.skip("the Node package gltf-validator is not installed (.ci/run installs it)")
+    validate = validator()
     files = [(n, f"{n}.vrm", ()) for n in TEMPLATES] + [(n, f"{n}-0.vrm", ("--vrm", "0")) for n in TEMPLATES]
     files += [("long", "long.glb", ()), ("long", "long-40.glb", ("--max-bones", "40"))]  # a VRM 1.0 and 0.x of each
     for name, out, extra in files:
-        path = _export(tmp_path, name, out, *extra)
-        r = subprocess.run([node, str(ROOT / "tests" / "validate_gltf.js"), str(path)], capture_output=True,
-                           text=True, env={**os.environ, "NODE_PATH": str(NODE_MODULES)})
-        assert r.returncode == 0, r.stderr
-        issues = json.loads(r.stdout)["issues"]
+        issues = validate(_export(tmp_path, name, out, *extra))
         assert issues["numErrors"] == 0, (out, issues["messages"][:5])
 
 
