@@ -12,7 +12,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -188,37 +187,47 @@ def join_chunks(color: Float[Array, "m f p"], trans: Float[Array, "m p"], tile_r
     return _join_fwd(color, trans, tile_rows, row_slot)[0]
 
 
+def _chunks(tile_rows):
+    """The loop over a tile's chunks, front first: each step reads chunk j of every tile (its row,
+    and whether the tile has one). A scan, so the program holds one step whatever ``max_chunks``
+    is (unrolled, the join was a third of the gradient's compiled kernels)."""
+    return jnp.maximum(tile_rows, 0).T, (tile_rows >= 0).T
+
+
 def _join_fwd(color, trans, tile_rows, row_slot):
-    rows = jnp.maximum(tile_rows, 0)
-    has = tile_rows >= 0
-    acc_c = jnp.zeros(rows.shape[:1] + color.shape[1:], color.dtype)
-    acc_t = jnp.ones(rows.shape[:1] + trans.shape[1:], trans.dtype)
-    prefix = []  # transmittance in front of each chunk
-    for j in range(rows.shape[1]):
-        prefix.append(acc_t)
-        acc_c = acc_c + acc_t[:, None] * jnp.where(has[:, j, None, None], color[rows[:, j]], 0.0)
-        acc_t = acc_t * jnp.where(has[:, j, None], trans[rows[:, j]], 1.0)
-    return (acc_c, acc_t), (color, trans, tile_rows, row_slot, jnp.stack(prefix, axis=1))
+    def step(acc, xs):
+        acc_c, acc_t = acc
+        rows, has = xs
+        out = acc_t  # the transmittance in front of this chunk
+        acc_c = acc_c + acc_t[:, None] * jnp.where(has[:, None, None], color[rows], 0.0)
+        acc_t = acc_t * jnp.where(has[:, None], trans[rows], 1.0)
+        return (acc_c, acc_t), out
+
+    a = tile_rows.shape[0]
+    init = (jnp.zeros((a,) + color.shape[1:], color.dtype), jnp.ones((a,) + trans.shape[1:], trans.dtype))
+    (acc_c, acc_t), prefix = jax.lax.scan(step, init, _chunks(tile_rows))
+    return (acc_c, acc_t), (color, trans, tile_rows, row_slot, jnp.moveaxis(prefix, 0, 1))
 
 
 def _join_bwd(res, cot):
     color, trans, tile_rows, row_slot, prefix = res  # prefix (a, j, p)
     g_c, g_t = cot  # (a, f, p), (a, p)
-    rows = jnp.maximum(tile_rows, 0)
-    has = tile_rows >= 0
-    a, j_max = rows.shape
+    a, j_max = tile_rows.shape
+
     # Walk back over chunks: behind = colour composited behind chunk j, suffix = T behind it.
-    behind = jnp.zeros_like(g_c)
-    suffix = jnp.ones_like(g_t)
-    d_trans = []
-    for j in reversed(range(j_max)):
-        c_j = jnp.where(has[:, j, None, None], color[rows[:, j]], 0.0)
-        t_j = jnp.where(has[:, j, None], trans[rows[:, j]], 1.0)
+    def step(acc, xs):
+        behind, suffix = acc
+        rows, has, pre = xs
+        c_j = jnp.where(has[:, None, None], color[rows], 0.0)
+        t_j = jnp.where(has[:, None], trans[rows], 1.0)
         # dC/dT_j = prefix_j * behind_j; dT/dT_j = prefix_j * suffix_j
-        d_trans.append(prefix[:, j] * (jnp.sum(g_c * behind, axis=1) + g_t * suffix))
-        behind = c_j + t_j[:, None] * behind
-        suffix = t_j * suffix
-    d_trans = jnp.stack(d_trans[::-1], axis=1)  # (a, j, p)
+        d = pre * (jnp.sum(g_c * behind, axis=1) + g_t * suffix)
+        return (c_j + t_j[:, None] * behind, t_j * suffix), d
+
+    rows, has = _chunks(tile_rows)
+    _, d_trans = jax.lax.scan(step, (jnp.zeros_like(g_c), jnp.ones_like(g_t)), (rows, has, jnp.moveaxis(prefix, 1, 0)),
+                              reverse=True)
+    d_trans = jnp.moveaxis(d_trans, 0, 1)  # (a, j, p)
     slot = jnp.maximum(row_slot, 0)
     live = (row_slot >= 0)[:, None]
     tile_of_row = slot // j_max
@@ -235,16 +244,17 @@ def join_top(keys: Int[Array, "m p"], trans: Float[Array, "m p"], tile_rows: Int
     """Each tile's item of the largest weight over its chunks (-1 for none): a chunk's weights
     are relative to its own start, so they are scaled by the transmittance in front of it."""
     trans = jax.lax.stop_gradient(trans)
-    rows = jnp.maximum(tile_rows, 0)
-    has = tile_rows >= 0
-    prefix = jnp.ones(rows.shape[:1] + trans.shape[1:], trans.dtype)
-    w = jnp.zeros_like(prefix)
-    item = jnp.full(prefix.shape, -1, jnp.int32)
-    for j in range(rows.shape[1]):
-        weight, best = top_weight_item(keys[rows[:, j]])
-        cand = jnp.where(has[:, j, None], prefix * weight.astype(trans.dtype), 0.0)
+
+    def step(acc, xs):
+        prefix, w, item = acc
+        rows, has = xs
+        weight, best = top_weight_item(keys[rows])
+        cand = jnp.where(has[:, None], prefix * weight.astype(trans.dtype), 0.0)
         take = cand > w
-        w = jnp.where(take, cand, w)
-        item = jnp.where(take, best, item)
-        prefix = prefix * jnp.where(has[:, j, None], trans[rows[:, j]], 1.0)
+        prefix = prefix * jnp.where(has[:, None], trans[rows], 1.0)
+        return (prefix, jnp.where(take, cand, w), jnp.where(take, best, item)), None
+
+    shape = (tile_rows.shape[0],) + trans.shape[1:]
+    init = (jnp.ones(shape, trans.dtype), jnp.zeros(shape, trans.dtype), jnp.full(shape, -1, jnp.int32))
+    (_, _, item), _ = jax.lax.scan(step, init, _chunks(tile_rows))
     return item
