@@ -14,7 +14,7 @@ from diffhair.model import particles_jit, segment_ends
 from diffhair.render import Renderer, Sharpness
 from diffhair.constants import EXTRAPOLATE
 from diffhair.render.splat import Body, capsule_alpha, project_segments
-from diffhair.render.tiles import TileGrid, bin_to_tiles, splat
+from diffhair.render.tiles import TileGrid, bin_to_tiles, join_chunks, splat
 
 from .reference import reference_composite
 
@@ -168,3 +168,65 @@ def test_overflow_is_counted_and_warned(long_model):
     with pytest.warns(RuntimeWarning, match="contributions dropped"):
         layers = small(hair, shading, camera)
     assert int(layers.stats["dropped_splats"]) > 0
+
+
+def _join_reference(color, trans, tile_rows, g_c, g_t):
+    """The tile join as a loop over chunks in float32, each product rounded before it is added:
+    the arithmetic of the join before it was a scan, which fits were measured with."""
+    f32 = np.float32
+    a, j = tile_rows.shape
+    acc_c, acc_t = np.zeros((a,) + color.shape[1:], f32), np.ones((a,) + trans.shape[1:], f32)
+    prefix = np.ones((a, j) + trans.shape[1:], f32)
+    chunk = []
+    for k in range(j):
+        r, has = np.maximum(tile_rows[:, k], 0), tile_rows[:, k] >= 0
+        c, t = np.where(has[:, None, None], color[r], f32(0)), np.where(has[:, None], trans[r], f32(1))
+        chunk.append((c, t))
+        prefix[:, k] = acc_t
+        acc_c = acc_c + acc_t[:, None] * c
+        acc_t = acc_t * t
+    behind, suffix = np.zeros_like(g_c), np.ones_like(g_t)
+    d_trans = np.zeros_like(prefix)
+    for k in reversed(range(j)):
+        c, t = chunk[k]
+        s = np.zeros_like(g_t)
+        for i in range(g_c.shape[1]):
+            s = s + g_c[:, i] * behind[:, i]
+        d_trans[:, k] = prefix[:, k] * (s + g_t * suffix)
+        behind = c + t[:, None] * behind
+        suffix = t * suffix
+    return acc_c, acc_t, d_trans
+
+
+@pytest.mark.parametrize("chunks", [1, 7, 30])
+def test_tile_join_matches_the_products_then_sums_loop(chunks):
+    """join_chunks runs as a scan; XLA would fuse a step's ``acc + T c`` into a multiply-add
+    that rounds once. Its colour and transmittance must be the reference loop's to the last bit
+    (the arithmetic of the unrolled loop it replaced), and the transmittance's cotangent the
+    reference's to float32 rounding (XLA may fuse the backward's sums into multiply-adds)."""
+    rng = np.random.default_rng(chunks)
+    a, f, p = 24, 5, 64
+    m = a * chunks
+    color = rng.random((m, f, p), np.float32)
+    trans = rng.random((m, p), np.float32)
+    tile_rows = np.where(rng.random((a, chunks)) < 0.8, rng.permutation(m).reshape(a, chunks), -1).astype(np.int32)
+    row_slot = np.full(m, -1, np.int32)
+    for t, k in zip(*np.nonzero(tile_rows >= 0)):
+        row_slot[tile_rows[t, k]] = t * chunks + k
+    g_c, g_t = rng.normal(size=(a, f, p)).astype(np.float32), rng.normal(size=(a, p)).astype(np.float32)
+
+    def joined(c, t):
+        return join_chunks(c, t, jnp.asarray(tile_rows), jnp.asarray(row_slot))
+
+    @jax.jit
+    def run(c, t, gc, gt):
+        out, back = jax.vjp(joined, c, t)
+        return out, back((gc, gt))
+
+    (acc_c, acc_t), (_, d_trans) = run(color, trans, g_c, g_t)
+    want_c, want_t, want_d = _join_reference(color, trans, tile_rows, g_c, g_t)
+    np.testing.assert_array_equal(np.asarray(acc_c), want_c)
+    np.testing.assert_array_equal(np.asarray(acc_t), want_t)
+    live = row_slot >= 0
+    slot = np.maximum(row_slot, 0)
+    np.testing.assert_allclose(np.asarray(d_trans)[live], want_d.reshape(a * chunks, p)[slot][live], rtol=1e-5, atol=1e-6)

@@ -195,18 +195,26 @@ def _chunks(tile_rows):
 
 
 def _join_fwd(color, trans, tile_rows, row_slot):
+    # Each chunk's weighted colour is added one step after it is made: within one step XLA fuses
+    # ``acc + T c`` into a multiply-add that rounds once, where the unrolled loop this replaced
+    # rounded the product and then the sum. So the join is, bit for bit, what it was
+    # (tests/test_splat_reference.py); a fit is a long walk that last bits redirect.
     def step(acc, xs):
-        acc_c, acc_t = acc
+        acc_c, acc_t, pending = acc
         rows, has = xs
         out = acc_t  # the transmittance in front of this chunk
-        acc_c = acc_c + acc_t[:, None] * jnp.where(has[:, None, None], color[rows], 0.0)
+        acc_c = acc_c + pending
+        pending = acc_t[:, None] * jnp.where(has[:, None, None], color[rows], 0.0)
         acc_t = acc_t * jnp.where(has[:, None], trans[rows], 1.0)
-        return (acc_c, acc_t), out
+        return (acc_c, acc_t, pending), out
 
-    a = tile_rows.shape[0]
-    init = (jnp.zeros((a,) + color.shape[1:], color.dtype), jnp.ones((a,) + trans.shape[1:], trans.dtype))
-    (acc_c, acc_t), prefix = jax.lax.scan(step, init, _chunks(tile_rows))
-    return (acc_c, acc_t), (color, trans, tile_rows, row_slot, jnp.moveaxis(prefix, 0, 1))
+    a, j_max = tile_rows.shape
+    zeros = jnp.zeros((a,) + color.shape[1:], color.dtype)
+    init = (zeros, jnp.ones((a,) + trans.shape[1:], trans.dtype), zeros)
+    # One step more, over no chunk, adds the last chunk's colour.
+    rows = jnp.concatenate([tile_rows, jnp.full((a, 1), -1, tile_rows.dtype)], axis=1)
+    (acc_c, acc_t, _), prefix = jax.lax.scan(step, init, _chunks(rows))
+    return (acc_c, acc_t), (color, trans, tile_rows, row_slot, jnp.moveaxis(prefix[:j_max], 0, 1))
 
 
 def _join_bwd(res, cot):
@@ -214,19 +222,23 @@ def _join_bwd(res, cot):
     g_c, g_t = cot  # (a, f, p), (a, p)
     a, j_max = tile_rows.shape
 
-    # Walk back over chunks: behind = colour composited behind chunk j, suffix = T behind it.
+    # Walk back over chunks: behind = colour composited behind chunk j (c_j + T_j behind_j, its
+    # two terms carried to the next step and added there, as in the forward), suffix = T behind it.
+    # (The sums below may still be fused into multiply-adds: the cotangents match the unrolled
+    # loop's to float32 rounding, not always to the bit.)
     def step(acc, xs):
-        behind, suffix = acc
+        c_next, shaded_next, suffix = acc
         rows, has, pre = xs
+        behind = c_next + shaded_next
         c_j = jnp.where(has[:, None, None], color[rows], 0.0)
         t_j = jnp.where(has[:, None], trans[rows], 1.0)
         # dC/dT_j = prefix_j * behind_j; dT/dT_j = prefix_j * suffix_j
         d = pre * (jnp.sum(g_c * behind, axis=1) + g_t * suffix)
-        return (c_j + t_j[:, None] * behind, t_j * suffix), d
+        return (c_j, t_j[:, None] * behind, t_j * suffix), d
 
     rows, has = _chunks(tile_rows)
-    _, d_trans = jax.lax.scan(step, (jnp.zeros_like(g_c), jnp.ones_like(g_t)), (rows, has, jnp.moveaxis(prefix, 1, 0)),
-                              reverse=True)
+    init = (jnp.zeros_like(g_c), jnp.zeros_like(g_c), jnp.ones_like(g_t))
+    _, d_trans = jax.lax.scan(step, init, (rows, has, jnp.moveaxis(prefix, 1, 0)), reverse=True)
     d_trans = jnp.moveaxis(d_trans, 0, 1)  # (a, j, p)
     slot = jnp.maximum(row_slot, 0)
     live = (row_slot >= 0)[:, None]
