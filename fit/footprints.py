@@ -6,7 +6,7 @@ several pixels away."""
 
 from __future__ import annotations
 
-import jax.numpy as jnp
+import jax
 import numpy as np
 
 from diffhair.camera import Camera
@@ -18,20 +18,38 @@ from diffhair.render.splat import Body
 HEAD = -2
 
 
+# Compiled, not run op by op: each operation run alone is a program of its own, compiled for
+# every image size and particle count (some forty of them a fit, about 5 s of a cold start).
+_body_maps = jax.jit(Body.maps)
+
+
+@jax.jit
+def _project_discs(camera: Camera, position, width):
+    uv, z = camera.project(position)
+    return uv, 0.5 * width * camera.pixel_scale(z), z
+
+
 def head_hits(layout: HairLayout, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
     """Camera depth of the head sphere at every pixel (inf off the head) and its unit normal:
     the renderer's body maps, hard-edged."""
     cov, depth, normal = (np.asarray(a, np.float64)
-                          for a in Body.maps(camera, layout.head_center, layout.head_radius, 1e-3))
+                          for a in _body_maps(camera, layout.head_center, layout.head_radius, 1e-3))
     return np.where(cov > 0.5, depth, np.inf), normal
 
 
 def discs(camera: Camera, position, width) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pixel centre, pixel radius (at least half a pixel) and camera depth of particles at
     ``position`` (n, 3) of billboard ``width`` (n,) world units."""
-    uv, z = camera.project(jnp.asarray(position, camera.focal.dtype))
-    r = 0.5 * jnp.asarray(width, z.dtype) * camera.pixel_scale(z)
-    return np.asarray(uv, np.float64), np.maximum(np.asarray(r, np.float64), 0.5), np.asarray(z, np.float64)
+    n = len(position)
+    size = 1 << max(n - 1, 1).bit_length()  # padded to a power of two: the trim's counts vary
+    dtype = camera.focal.dtype
+    pos = np.zeros((size, 3), dtype)
+    pos[:n] = np.asarray(position)
+    pos[n:] = np.asarray(camera.eye) + np.asarray(camera.rotation)[2]  # in front of the camera
+    wid = np.zeros(size, dtype)
+    wid[:n] = np.asarray(width)
+    uv, r, z = (np.asarray(a, np.float64)[:n] for a in _project_discs(camera, pos, wid))
+    return uv, np.maximum(r, 0.5), z
 
 
 def segment_mask(xs: np.ndarray, ys: np.ndarray, a: np.ndarray, d: np.ndarray, r: np.ndarray,

@@ -32,7 +32,7 @@ from diffhair.render.pipeline import RenderConfig, Sharpness, memory_limit, pixe
 from diffhair.render.shade import smoothstep01, specular_term
 
 from . import losses
-from .footprints import HEAD, head_hits, particle_footprints
+from .footprints import HEAD, discs, head_hits, particle_footprints
 from .params import FitParams, assemble, increasing
 
 #: Image terms and regularisers, in the order of the loss history.
@@ -188,7 +188,10 @@ class AdamStage:
         return float(loss), {k: float(v) for k, v in terms.items()}, stats
 
     def hair(self) -> tuple[HairParams, ShadingParams]:
-        return assemble(self.p, self.problem.layout, self.problem.hair0, self.problem.shading0)
+        return _assemble_jit(self.p, self.problem.layout, self.problem.hair0, self.problem.shading0)
+
+
+_assemble_jit = jax.jit(assemble)  # one program, not twenty compiled op by op
 
 
 # ----------------------------------------------------------------------------- refinement
@@ -327,7 +330,7 @@ def shading_data(layout: HairLayout, hair: HairParams, shading: ShadingParams, c
     f = parts.normal.dtype
     spec_strand = np.asarray(layout.spec_strand)
     pos = np.asarray(parts.position, np.float64)[np.asarray(layout.spec_index)]
-    uv, z = (np.asarray(a, np.float64) for a in camera.project(jnp.asarray(pos, f)))
+    uv, _, z = discs(camera, pos, np.zeros(len(pos)))
     step = np.linalg.norm(pos - np.roll(pos, 1, axis=0), axis=-1)
     breaks = np.concatenate([[True], spec_strand[1:] != spec_strand[:-1]]) | (step > float(shading.merge_distance))
     drawn_high = np.asarray(maps["highlight"][0]) > 0.5
