@@ -142,6 +142,7 @@ def _parser() -> argparse.ArgumentParser:
     ev.add_argument("--template", default="auto", help="every fit's initial template, or auto (default)")
     ev.add_argument("--steps", type=int, default=150, help="Adam steps a fit (default 150)")
     ev.add_argument("--size", type=int, default=256, help="working resolution (default 256)")
+    ev.add_argument("--no-grow", dest="grow", action="store_false", help="the fits without growth (see fit --no-grow)")
 
     d = sub.add_parser("demo", help="fit the bundled example drawing")
     _fit_arguments(d, out_default="diffhair-demo")
@@ -176,6 +177,9 @@ def _fit_arguments(p: argparse.ArgumentParser, out_default: str | None = None) -
     p.add_argument("--size", type=int, default=256, help="working resolution, longer side (default 256)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.npz")
+    p.add_argument("--no-grow", dest="grow", action="store_false",
+                   help="keep every strand near its template: do not lay hidden strands along drawn hair that "
+                        "nothing covers (twin tails, spikes, locks no template has)")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -255,7 +259,8 @@ def _fit(args, drawing=None, head_box=None) -> int:
     options = FitOptions(mode=getattr(args, "mode", "color"), head_box=head_box,
                          template=getattr(args, "template", "auto"), init=init, steps=args.steps, size=args.size,
                          seed=args.seed, hair_mask=getattr(args, "hair_mask", None),
-                         hair_layers=tuple(getattr(args, "hair_layer", None) or ()), head=getattr(args, "head", "face"))
+                         hair_layers=tuple(getattr(args, "hair_layer", None) or ()), head=getattr(args, "head", "face"),
+                         grow=args.grow)
     try:
         fit(drawing, args.out, options, resume=args.resume)
     except FitInterrupted as e:
@@ -312,7 +317,7 @@ def _eval(args) -> int:
     from .fit.evaluate import EvalOptions, run_eval
 
     run_eval(EvalOptions(count=args.generated, seed=args.seed, kind=args.mode, given=args.given, steps=args.steps,
-                         size=args.size, head=args.head, template=args.template), Path(args.out))
+                         size=args.size, head=args.head, template=args.template, grow=args.grow), Path(args.out))
     return 0
 
 

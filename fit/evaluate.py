@@ -46,6 +46,7 @@ class EvalOptions:
     size: int = 256  # the fits' working resolution
     head: str = "face"  # fit --head
     template: str = "auto"  # fit --template
+    grow: bool = True  # fit --no-grow turns it off
 
     def check(self) -> None:
         if not 1 <= self.count <= 10_000:
@@ -73,7 +74,7 @@ def evaluate_one(seed: int, out: Path, options: EvalOptions) -> dict:
         save_mask(mask, d.hair, d.hair.shape[::-1])
     fit_options = FitOptions(mode=options.kind, head_box=d.face_box if options.given == "truth" else None,
                              hair_mask=str(mask) if mask else None, steps=options.steps, size=options.size,
-                             head=options.head, template=options.template)
+                             head=options.head, template=options.template, grow=options.grow)
     row = {"seed": seed, "kind": options.kind, "given": options.given, "traits": d.traits}
     t = time.perf_counter()
     try:

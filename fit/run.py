@@ -37,7 +37,7 @@ from diffhair.render.tiles import TileGrid
 from diffhair.style import Style, save_style, style_to_dict
 from diffhair.templates import TEMPLATES, template
 
-from . import losses, report, trim
+from . import grow, losses, report, trim
 from .metrics import score
 from .optimise import (TERMS, WEIGHTS, AdamStage, Problem, check_gradient_memory, extended, refine_shading, schedule,
                        search_shading)
@@ -54,6 +54,8 @@ CHECKPOINT = "checkpoint.npz"
 TRIAL_STEPS = 8
 TRIAL_FINAL_STEPS = 24
 TRIAL_CLOSE = 1.5
+#: Where in the planned steps growth events come (:func:`grow_steps`).
+GROW_AT = (0.35, 0.6)
 
 
 class FitInterrupted(Exception):
@@ -79,6 +81,7 @@ class FitOptions:
     hair_mask: str | None = None  # a user's hair mask (PNG, white = hair) instead of the segmentation's
     hair_layers: tuple[str, ...] = ()  # names of the hair layers of a PSD/ORA drawing (default: by name)
     head: str = "face"  # face: the head sphere fills the face box; cranium: fit/head.py's skull and tilt
+    grow: bool = True  # lay hidden strands along drawn hair that nothing covers (fit/grow.py)
 
     def check(self) -> None:
         """DiffhairError, naming the option, for a value no fit takes."""
@@ -207,6 +210,8 @@ class Candidate:
         self.style = _palette_style(style, target)
         layout, hair, shading = build(self.style)
         self.layout, self.hair0 = pad_model(layout, hair, *sizes)
+        self.template_hair = self.hair0  # hair0 changes where strands grow (_set_initial); this does not
+        self.grown: list[dict] = []  # the growth events, for the report
         self.shading0 = shading
         w, h = target.work_size
         self.camera = head_camera(w, h, head_center=self.style.head_center, head_radius=self.style.head_radius,
@@ -305,6 +310,7 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
         saved = ckpt.get("config")
         if saved is not None and (saved["width"], saved["height"]) == target.work_size:
             config = RenderConfig(**saved)  # the capacities the fit had grown to, not planned again
+        _restore_initial(cand, ckpt)
         cand.stage = AdamStage(cand.problem, config, cand.p0)
         cand.stage.p, cand.stage.state = _restore(ckpt, cand.stage.p, cand.stage.state)
         history, step = ckpt["history"], ckpt["step"]
@@ -332,6 +338,8 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
                 log(summary)
         bar.set_description(cand.name)
         for i in range(step, options.steps):
+            if options.grow and i in grow_steps(planned) and all(e["step"] != i for e in cand.grown):
+                _regrow(cand, target, i, log)  # not again when resumed at its step after it ran
             config = _step(cand, extended(i, planned), history, config, log)
             stop.check()  # a stop Python swallowed (diffhair.stop) counts from here
             bar.update(1)
@@ -356,7 +364,7 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
         trimmed = {}
         if options.trim:
             hair, trimmed = trim.trim_tips(cand.layout, hair, _output_camera(target, cand.style), target.hair,
-                                           initial=cand.hair0)
+                                           initial=cand.template_hair)
         clock.lap("trim")
         hair = _outside_head(cand, hair)
         refine = {}
@@ -365,7 +373,7 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
         clock.lap("refine")
         style = to_style(cand.style, cand.layout, hair, shading)
         stop.check()
-        result = _finish(out, target, cand, style, hair, shading, history, {"trim": trimmed, "refine": refine}, options,
+        result = _finish(out, target, cand, style, hair, shading, history, {"trim": trimmed, "refine": refine, "grow": cand.grown}, options,
                          clock, config, src, fingerprint, compiles)
     except KeyboardInterrupt:
         raise FitInterrupted(out) from None
@@ -417,6 +425,43 @@ def _step(c: Candidate, sched, history: list, config: RenderConfig, log=print) -
             c.stage.p, c.stage.state, c.stage.positions = before
         raise
     return config
+
+
+def grow_steps(planned: int) -> tuple[int, ...]:
+    """The main-stage steps before which hidden strands are laid along uncovered hair: as the
+    coarse level ends (the hair has taken the drawing's rough shape) and once more half-way
+    through the finer ones (what the first strands grew into no longer shows as a gap)."""
+    return tuple(int(round(f * planned)) for f in GROW_AT)
+
+
+def _regrow(c: Candidate, target: Target, step: int, log) -> None:
+    """One growth event (``fit/grow.py``): the strands it moves start again from their new
+    place, which becomes their initial shape (the regularisers' reference), Adam's moments for
+    them cleared."""
+    hair, _ = c.stage.hair()
+    grown_hair, grown = grow.regrow(c.layout, hair, c.camera, np.asarray(target.maps["hair"][0]) > 0.5)
+    log(f"{c.name}: {grown.line()}")
+    c.grown.append({"step": step, "strands": [int(i) for i in grown.strands], "regions": grown.regions,
+                    "uncovered_px": grown.uncovered_px})
+    if grown.strands:
+        _set_initial(c, grown_hair, list(grown.strands))
+
+
+def _set_initial(c: Candidate, hair, strands: list[int]) -> None:
+    """Strands ``strands`` of ``hair`` become the candidate's initial shape and widths, their
+    offsets zero and their Adam moments cleared; the other strands are left as they are."""
+    idx = jnp.asarray(strands)
+    p = c.stage.p
+    h0 = type(c.hair0)(c.hair0.points.at[idx].set(hair.points[idx]), c.hair0.widths.at[idx].set(hair.widths[idx]))
+    c.hair0 = h0
+    c.problem = c.problem._replace(hair0=h0)
+    c.stage.problem = c.problem
+    c.stage.p = eqx.tree_at(lambda q: (q.offset, q.log_width), p,
+                            (p.offset.at[idx].set(0.0), p.log_width.at[idx].set(jnp.log(hair.widths[idx]))))
+    st = c.stage.state
+    clear = lambda m: eqx.tree_at(lambda q: (q.offset, q.log_width), m,  # noqa: E731
+                                  (m.offset.at[idx].set(0.0), m.log_width.at[idx].set(0.0)))
+    c.stage.state = st._replace(mu=clear(st.mu), nu=clear(st.nu))
 
 
 def _grow(c: Candidate, sched, config: RenderConfig, stats, step: int, log) -> RenderConfig:
@@ -494,7 +539,7 @@ def _finish(out: Path, target: Target, cand: Candidate, style: Style, hair, shad
     metrics = score(np.asarray(layers.coverage), np.asarray(layers.outline), np.asarray(layers.highlight),
                     target.hair, target.lines, target.highlight)
     geo = losses.plausibility(np.asarray(hair.points), cand.layout.counts, style.head_center, style.head_radius)
-    base = losses.plausibility(np.asarray(cand.hair0.points), cand.layout.counts, style.head_center,
+    base = losses.plausibility(np.asarray(cand.template_hair.points), cand.layout.counts, style.head_center,
                                style.head_radius)
     real = cand.layout.real_strands
     rep = {
@@ -581,9 +626,11 @@ def _save_checkpoint(out: Path, cand: Candidate, history: list, step: int, finge
     s_leaves = jax.tree.leaves(cand.stage.state)
     arrays = {f"p{i}": np.asarray(x) for i, x in enumerate(p_leaves)}
     arrays |= {f"s{i}": np.asarray(x) for i, x in enumerate(s_leaves)}
+    # The initial shape as growth left it (the offsets are from it), and what grew.
+    arrays |= {"h0_points": np.asarray(cand.hair0.points), "h0_widths": np.asarray(cand.hair0.widths)}
     meta = {"fingerprint": fingerprint, "template": cand.name, "step": step, "history": history,
             "planned": planned if planned is not None else step,
-            "phase": phase, "n_p": len(p_leaves), "n_s": len(s_leaves),
+            "phase": phase, "n_p": len(p_leaves), "n_s": len(s_leaves), "grown": cand.grown,
             # the renderer's capacities as they stood: a resumed fit runs the very same programs
             "config": asdict(config) if config is not None else None}
     buf = io.BytesIO()
@@ -612,6 +659,7 @@ def _load_checkpoint(path: Path, fingerprint: dict, steps: int) -> dict | None:
             _check_checkpoint_meta(meta)
             meta["p"] = [z[f"p{i}"] for i in range(meta["n_p"])]
             meta["s"] = [z[f"s{i}"] for i in range(meta["n_s"])]
+            meta["h0"] = (z["h0_points"], z["h0_widths"])
     except (OSError, ValueError, KeyError, TypeError, UnicodeDecodeError, zipfile.BadZipFile, EOFError) as e:
         raise DiffhairError(f"--resume: {path} is not a diffhair checkpoint ({e})") from None
     if meta["fingerprint"] != fingerprint:
@@ -652,6 +700,9 @@ def _check_checkpoint_meta(meta) -> None:
         raise TypeError("history entries are not objects of numbers")
     if not (0 < meta["n_p"] < 1000 and 0 < meta["n_s"] < 1000):
         raise ValueError(f"{meta['n_p']} parameter and {meta['n_s']} state arrays")
+    grown = meta.get("grown", [])
+    if not isinstance(grown, list) or not all(isinstance(e, dict) and type(e.get("step")) is int for e in grown):
+        raise TypeError("metadata 'grown' is not a list of growth events")
     config = meta.get("config")
     if config is not None:
         fields = set(RenderConfig.__dataclass_fields__)
@@ -669,6 +720,16 @@ def _restore(ckpt: dict, p, state):
         return jax.tree.unflatten(treedef, [jnp.asarray(b, dtype=jnp.asarray(a).dtype) for a, b in zip(old, leaves)])
 
     return fill(p, ckpt["p"]), fill(state, ckpt["s"])
+
+
+def _restore_initial(c: Candidate, ckpt: dict) -> None:
+    """The candidate's initial shape as the checkpointed fit had grown it."""
+    points, widths = ckpt["h0"]
+    if points.shape != c.hair0.points.shape or widths.shape != c.hair0.widths.shape:
+        raise DiffhairError("--resume: the checkpoint does not match this version's model")
+    c.hair0 = type(c.hair0)(jnp.asarray(points, c.hair0.points.dtype), jnp.asarray(widths, c.hair0.widths.dtype))
+    c.problem = c.problem._replace(hair0=c.hair0)
+    c.grown = list(ckpt.get("grown", []))
 
 
 def _progress(total: int, enabled: bool | None):

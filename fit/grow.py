@@ -1,0 +1,188 @@
+"""Strands grown into drawn hair that nothing covers, from strands that show nowhere.
+
+A template's strands can only bend so far from where they start: a twin tail, a spike, a lock
+over the shoulder that no template has stays uncovered however long Adam runs, while the
+strands at the back of the head, hidden behind it and the front hair, take no part in the
+picture. Between Adam steps, as 3D Gaussian splatting moves its Gaussians, :func:`regrow` lays
+such hidden strands along the uncovered regions instead: each region's middle line is traced
+from where it meets the fitted hair (or comes nearest the head) to its far end, lifted to the
+depth of the head's centre, rooted on the scalp next to it, and given the region's thickness.
+The model keeps its sizes (strands, control points, particles), so nothing compiles again.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax.numpy as jnp
+import numpy as np
+from scipy import ndimage
+from skimage.graph import MCP_Geometric
+from skimage.measure import label
+
+from diffhair.camera import Camera
+from diffhair.model import HairLayout, HairParams, width_profile
+from diffhair.physics import settle
+
+from .footprints import particle_footprints
+
+#: An uncovered region must hold at least this share of the drawn hair, and this many pixels.
+MIN_SHARE = 0.01
+MIN_PIXELS = 24
+#: A strand is free to move when it shows on at most this many pixels.
+HIDDEN_PIXELS = 0
+#: At most this many strands side by side in one region, and no more strands than this in all
+#: one event.
+MAX_ACROSS = 4
+MAX_GROWN = 12
+#: Hidden strands always left where they are: the back of the head must stay covered from other
+#: views.
+KEEP_HIDDEN = 0.5
+
+
+@dataclass(frozen=True)
+class Grown:
+    """What one event did: the strands it laid anew and the regions they went to."""
+
+    strands: tuple[int, ...]
+    regions: int
+    uncovered_px: int
+    free: int
+
+    def line(self) -> str:
+        if not self.regions:
+            return "no uncovered hair to grow into"
+        return (f"grew {len(self.strands)} hidden strands into {self.regions} uncovered regions "
+                f"({self.uncovered_px} px; {self.free} strands were free)")
+
+
+def uncovered_regions(owner: np.ndarray, hair: np.ndarray) -> list[np.ndarray]:
+    """Drawn hair no strand covers, opened so slivers along covered edges do not count, as one
+    mask per region large enough to grow into, largest first."""
+    gap = hair & (owner < 0)
+    gap = ndimage.binary_opening(gap, structure=np.ones((3, 3), bool), iterations=2)
+    lab = label(gap, connectivity=2)
+    least = max(MIN_PIXELS, MIN_SHARE * int(hair.sum()))
+    sizes = np.bincount(lab.ravel())
+    keep = [i for i in np.argsort(-sizes) if i > 0 and sizes[i] >= least]
+    return [lab == i for i in keep]
+
+
+def middle_line(region: np.ndarray, covered: np.ndarray, head_uv: np.ndarray) -> tuple[np.ndarray, float]:
+    """The region's middle line as pixel centres (n, 2) in (u, v), from the middle of where it
+    meets the covered hair (or, apart from it, its pixel nearest the head) to the pixel farthest along the
+    region from there, and the region's thickness in pixels along it."""
+    ys, xs = np.nonzero(region)
+    touching = region & ndimage.binary_dilation(covered, iterations=2)
+    if touching.any():  # the middle of where it meets the covered hair
+        ty, tx = np.nonzero(touching)
+        i = np.argmin((tx - tx.mean()) ** 2 + (ty - ty.mean()) ** 2)
+        start = (ty[i], tx[i])
+    else:
+        i = np.argmin((xs - head_uv[0]) ** 2 + (ys - head_uv[1]) ** 2)
+        start = (ys[i], xs[i])
+    inside = np.where(region, 1.0, np.inf)
+    dist, _ = MCP_Geometric(inside).find_costs([start])
+    far = np.unravel_index(np.argmax(np.where(np.isfinite(dist), dist, -1.0)), dist.shape)
+    # The path keeps to the middle: a step costs less the farther it is from the region's edge.
+    edge = ndimage.distance_transform_edt(region)
+    mcp = MCP_Geometric(np.where(region, 1.0 / (1.0 + edge), np.inf))
+    mcp.find_costs([start], [far])
+    path = np.array(mcp.traceback(far), np.float64)
+    centre = path[len(path) // 4: max(len(path) * 3 // 4, len(path) // 4 + 1)].astype(int)
+    thickness = 2.0 * float(np.median(edge[centre[:, 0], centre[:, 1]]))
+    return path[:, ::-1] + 0.5, thickness
+
+
+def _smooth(path: np.ndarray, sigma: float) -> np.ndarray:
+    if len(path) < 3:
+        return path
+    return ndimage.gaussian_filter1d(path, sigma, axis=0, mode="nearest")
+
+
+def _unproject(camera: Camera, uv: np.ndarray, depth: float) -> np.ndarray:
+    """World points at camera depth ``depth`` seen at pixels ``uv`` (n, 2)."""
+    f, c = np.asarray(camera.focal, np.float64), np.asarray(camera.principal, np.float64)
+    pc = np.concatenate([(uv - c) / f * depth, np.full((len(uv), 1), depth)], axis=1)
+    return np.asarray(camera.eye, np.float64) + pc @ np.asarray(camera.rotation, np.float64)
+
+
+def _lay(polyline: np.ndarray, n: int) -> np.ndarray:
+    """``n`` points evenly in arc length along a polyline."""
+    seg = np.linalg.norm(np.diff(polyline, axis=0), axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    at = np.linspace(0.0, cum[-1], n)
+    return np.stack([np.interp(at, cum, polyline[:, k]) for k in range(polyline.shape[1])], axis=1)
+
+
+def strand_along(path_uv: np.ndarray, camera: Camera, layout: HairLayout, n_points: int) -> np.ndarray:
+    """Control points (n_points, 3) of a strand rooted on the scalp beside the path's start and
+    running along the path at the depth of the head's centre."""
+    centre = np.asarray(layout.head_center, np.float64)
+    radius = float(layout.head_radius)
+    depth = float(np.asarray(camera.to_camera(centre))[2])
+    along = _unproject(camera, path_uv, depth)
+    # The root: on the scalp, in the direction of the path's start seen from the head's centre,
+    # turned a little towards the back (a lock leaves the scalp behind the hairline it frames).
+    out = along[0] - centre
+    back = np.asarray(camera.rotation, np.float64)[2]  # the camera's z: away from the eye
+    out = out / max(np.linalg.norm(out), 1e-9) + 0.35 * back
+    root = centre + radius * out / np.linalg.norm(out)
+    return _lay(np.concatenate([root[None], along]), n_points)
+
+
+def regrow(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np.ndarray
+           ) -> tuple[HairParams, Grown]:
+    """``hair`` with hidden strands laid along the drawn hair that none covers, seen by
+    ``camera`` at the size of ``hair_mask``; unchanged where there is none or no strand is free."""
+    owner, _ = particle_footprints(layout, hair, camera)
+    drawn = np.asarray(hair_mask, bool)
+    regions = uncovered_regions(owner, drawn)
+    strand_of = np.asarray(layout.strand)
+    real = np.nonzero(layout.real_strands)[0]
+    shown = np.bincount(strand_of[owner[owner >= 0]], minlength=layout.n_strands)
+    hidden = [s for s in real if shown[s] <= HIDDEN_PIXELS]
+    # Longest first (the most particles: smoother along a long region); some stay at the back.
+    hidden.sort(key=lambda s: -int(layout.size[s]))
+    free = hidden[: int(len(hidden) * (1.0 - KEEP_HIDDEN))]
+    if not regions or not free:
+        return hair, Grown((), 0 if not regions else len(regions), int(sum(r.sum() for r in regions)), len(free))
+    covered = owner >= 0
+    head_uv = np.asarray(camera.project(np.asarray(layout.head_center))[0], np.float64)
+    # Pixels per world unit at the head's depth, for widths.
+    depth = float(np.asarray(camera.to_camera(np.asarray(layout.head_center)))[2])
+    px_per_unit = float(np.asarray(camera.pixel_scale(np.asarray(depth))))
+    peak = float(np.max(np.asarray(width_profile(np.linspace(0, 1, 65), float(layout.shift_x)))))
+    points = np.array(hair.points, np.float64)
+    widths = np.array(hair.widths, np.float64)
+    typical = float(np.median(widths[real])) * px_per_unit
+    used, n_regions = [], 0
+    for region in regions:
+        if len(used) >= min(MAX_GROWN, len(free)):
+            break
+        path, thick = middle_line(region, covered, head_uv)
+        if len(path) < 4:
+            continue
+        path = _smooth(path, sigma=max(2.0, 0.05 * len(path)))
+        k = int(np.clip(np.ceil(thick / (1.5 * typical)), 1, MAX_ACROSS))
+        k = min(k, min(MAX_GROWN, len(free)) - len(used))
+        tangent = np.gradient(path, axis=0)
+        normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
+        normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-9)
+        lane = thick / k
+        for j in range(k):
+            s = free[len(used)]
+            side = (j - 0.5 * (k - 1)) * lane
+            c = int(layout.counts[s])
+            points[s, :c] = strand_along(path + side * normal, camera, layout, c)
+            points[s, c:] = points[s, c - 1]
+            widths[s] = 1.3 * lane / px_per_unit / peak  # lanes overlap a little: no gaps between them
+            used.append(s)
+        n_regions += 1
+        covered = covered | region
+    if used:
+        pts = settle(points, layout.counts, layout.head_center, float(layout.head_radius))
+        points[used] = pts[used]
+    dtype = hair.points.dtype
+    grown = HairParams(jnp.asarray(points, dtype), jnp.asarray(widths, dtype))
+    return grown, Grown(tuple(used), n_regions, int(sum(r.sum() for r in regions)), len(free))

@@ -1,0 +1,94 @@
+"""Growth (fit/grow.py): hidden strands laid along drawn hair that nothing covers."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage
+
+from diffhair.camera import head_camera
+from diffhair.fit import footprints, grow
+from diffhair.fit.metrics import iou
+from diffhair.model import build
+from diffhair.templates import template
+
+
+def _band(shape, a, b, width) -> np.ndarray:
+    """Pixels within width / 2 of the segment a-b ((x, y) pixel coordinates)."""
+    yy, xx = np.mgrid[0:shape[0], 0:shape[1]] + 0.5
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    d = b - a
+    u = np.clip(((xx - a[0]) * d[0] + (yy - a[1]) * d[1]) / (d @ d), 0.0, 1.0)
+    return (xx - a[0] - u * d[0]) ** 2 + (yy - a[1] - u * d[1]) ** 2 <= (width / 2) ** 2
+
+
+def test_uncovered_regions_are_regions_not_slivers():
+    """A drawn bar past the covered hair is a region; a one-pixel sliver along the covered hair's
+    edge and a speck are not."""
+    owner = np.full((96, 96), -1)
+    owner[20:60, 20:60] = 7
+    hair = owner >= 0
+    hair[20:60, 60] = True  # a sliver
+    hair[5:7, 5:7] = True  # a speck
+    bar = _band(hair.shape, (40, 60), (40, 92), 10) & (owner < 0)
+    hair |= bar
+    regions = grow.uncovered_regions(owner, hair)
+    assert len(regions) == 1
+    assert iou(regions[0], bar) > 0.8
+
+
+def test_the_middle_line_runs_from_the_covered_hair_to_the_far_end():
+    covered = np.zeros((128, 128), bool)
+    covered[10:50, 30:90] = True
+    region = _band(covered.shape, (40, 48), (100, 120), 12) & ~covered
+    path, thick = grow.middle_line(region, covered, np.array([60.0, 30.0]))
+    assert np.hypot(*(path[0] - (40, 50))) < 6  # where the band leaves the covered hair
+    assert np.hypot(*(path[-1] - (100, 120))) < 8  # its far end
+    assert 9 <= thick <= 14
+    # The line keeps to the band's middle: away from the ends, it is at least 4 px in.
+    edge = ndimage.distance_transform_edt(region)
+    mid = path[len(path) // 5: -len(path) // 5].astype(int)
+    assert edge[mid[:, 1], mid[:, 0]].min() >= 4
+
+
+def _long_view(size=128):
+    style = template("long")
+    layout, hair, _ = build(style)
+    camera = head_camera(size, size, head_center=style.head_center, head_radius=style.head_radius)
+    return layout, hair, camera
+
+
+def test_regrow_lays_hidden_strands_along_a_drawn_tail():
+    """A drawing of the long template with a twin tail added beside it: hidden strands (and only
+    hidden ones) are laid along the tail, rooted on the scalp, and cover it; the strands that
+    showed are untouched, bit for bit; the model keeps its sizes."""
+    layout, hair, camera = _long_view()
+    owner, _ = footprints.particle_footprints(layout, hair, camera)
+    shown = owner >= 0
+    ys, xs = np.nonzero(shown)
+    right, mid_y = xs.max(), int(np.median(ys))
+    tail = _band(shown.shape, (right - 4, mid_y - 20), (min(right + 30, 126), 124), 14) & ~shown
+    drawn = shown | tail
+    grown, info = grow.regrow(layout, hair, camera, drawn)
+    assert info.regions == 1 and 1 <= len(info.strands) <= grow.MAX_ACROSS
+    strand = np.asarray(layout.strand)
+    visible = set(strand[owner[owner >= 0]])
+    assert not visible & set(info.strands)
+    others = np.setdiff1d(np.arange(layout.n_strands), info.strands)
+    assert np.array_equal(np.asarray(grown.points)[others], np.asarray(hair.points)[others])
+    assert np.array_equal(np.asarray(grown.widths)[others], np.asarray(hair.widths)[others])
+    assert grown.points.shape == hair.points.shape and grown.points.dtype == hair.points.dtype
+    roots = np.asarray(grown.points)[list(info.strands), 0]
+    assert np.allclose(np.linalg.norm(roots - np.asarray(layout.head_center), axis=1), float(layout.head_radius),
+                       atol=0.05)
+    after, _ = footprints.particle_footprints(layout, grown, camera)
+    new = np.isin(strand[np.maximum(after, 0)], info.strands) & (after >= 0)
+    assert (new & tail).sum() > 0.6 * tail.sum()
+    assert (new & ~drawn).sum() < 0.35 * tail.sum()  # the lock's ends taper; it stays in the tail
+
+
+def test_regrow_leaves_covered_hair_alone():
+    layout, hair, camera = _long_view()
+    owner, _ = footprints.particle_footprints(layout, hair, camera)
+    grown, info = grow.regrow(layout, hair, camera, owner >= 0)
+    assert info.strands == () and info.regions == 0
+    assert grown is hair
