@@ -30,14 +30,14 @@ from .footprints import particle_footprints
 MIN_SHARE = 0.01
 MIN_PIXELS = 24
 #: A strand is free to move when it shows on at most this many pixels.
-HIDDEN_PIXELS = 0
+HIDDEN_PIXELS = 4
 #: At most this many strands side by side in one region, and no more strands than this in all
 #: one event.
 MAX_ACROSS = 4
 MAX_GROWN = 12
-#: Hidden strands always left where they are: the back of the head must stay covered from other
-#: views.
-KEEP_HIDDEN = 0.5
+#: This share of the real strands, if hidden, always stays where it is: the back of the head must
+#: stay covered from other views.
+KEEP_HIDDEN = 0.15
 
 
 @dataclass(frozen=True)
@@ -144,7 +144,7 @@ def regrow(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np.n
     hidden = [s for s in real if shown[s] <= HIDDEN_PIXELS]
     # Longest first (the most particles: smoother along a long region); some stay at the back.
     hidden.sort(key=lambda s: -int(layout.size[s]))
-    free = hidden[: int(len(hidden) * (1.0 - KEEP_HIDDEN))]
+    free = hidden[: max(len(hidden) - int(np.ceil(KEEP_HIDDEN * len(real))), 0)]
     if not regions or not free:
         return hair, Grown((), 0 if not regions else len(regions), int(sum(r.sum() for r in regions)), len(free))
     covered = owner >= 0

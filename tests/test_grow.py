@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
+import pytest
 from scipy import ndimage
 
 from diffhair.camera import head_camera
-from diffhair.fit import footprints, grow
+from diffhair.fit import FitInterrupted, FitOptions, fit, footprints, grow, run
+from diffhair.fit.drawings import generate, save
+from diffhair.fit.source import save_mask
 from diffhair.fit.metrics import iou
 from diffhair.model import build
 from diffhair.templates import template
@@ -92,3 +97,33 @@ def test_regrow_leaves_covered_hair_alone():
     grown, info = grow.regrow(layout, hair, camera, owner >= 0)
     assert info.strands == () and info.regions == 0
     assert grown is hair
+
+
+@pytest.mark.slow
+def test_a_fit_grows_the_twin_tails_no_template_has_and_resumes_across_it(tmp_path):
+    """A generated twin-tail drawing (a tuning seed) fitted from the bob template: with growth the
+    tails are covered and the hair IoU is well above the fit without; the report lists what grew;
+    a fit interrupted after the first growth event and resumed is the uninterrupted one."""
+    d = generate(7, 256)
+    drawing, mask = tmp_path / "drawing.png", tmp_path / "hair.png"
+    save(d, drawing)
+    save_mask(mask, d.hair, d.hair.shape[::-1])
+    options = FitOptions(head_box=d.face_box, hair_mask=str(mask), template="bob", steps=30, size=128)
+    quiet = dict(progress=False, log=lambda *_: None)
+    grown = fit(drawing, tmp_path / "grown", options, **quiet)
+    plain = fit(drawing, tmp_path / "plain", dataclasses.replace(options, grow=False), **quiet)
+    events = grown.report["grow"]
+    assert [e["step"] for e in events] == list(run.grow_steps(30)) and events[0]["strands"]
+    assert plain.report["grow"] == []
+    iou_grown = iou(np.asarray(grown.layers.coverage) > 0.5, d.hair)
+    iou_plain = iou(np.asarray(plain.layers.coverage) > 0.5, d.hair)
+    assert iou_grown > iou_plain + 0.1, (iou_grown, iou_plain)
+
+    def stop_after_first_growth(step, history):
+        if step == run.grow_steps(30)[0] + 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(FitInterrupted):
+        fit(drawing, tmp_path / "cut", options, on_step=stop_after_first_growth, **quiet)
+    fit(drawing, tmp_path / "cut", options, resume=True, **quiet)
+    assert (tmp_path / "cut" / "style.json").read_bytes() == (tmp_path / "grown" / "style.json").read_bytes()
