@@ -441,10 +441,10 @@ def _regrow(c: Candidate, target: Target, step: int, log) -> None:
     hair, _ = c.stage.hair()
     grown_hair, grown = grow.regrow(c.layout, hair, c.camera, np.asarray(target.maps["hair"][0]) > 0.5)
     log(f"{c.name}: {grown.line()}")
-    c.grown.append({"step": step, "strands": [int(i) for i in grown.strands], "regions": grown.regions,
-                    "uncovered_px": grown.uncovered_px})
     if grown.strands:
         _set_initial(c, grown_hair, list(grown.strands))
+    c.grown.append({"step": step, "strands": [int(i) for i in grown.strands], "regions": grown.regions,
+                    "uncovered_px": grown.uncovered_px})
 
 
 def _set_initial(c: Candidate, hair, strands: list[int]) -> None:
@@ -462,6 +462,7 @@ def _set_initial(c: Candidate, hair, strands: list[int]) -> None:
     clear = lambda m: eqx.tree_at(lambda q: (q.offset, q.log_width), m,  # noqa: E731
                                   (m.offset.at[idx].set(0.0), m.log_width.at[idx].set(0.0)))
     c.stage.state = st._replace(mu=clear(st.mu), nu=clear(st.nu))
+    c.stage.positions = None  # the next draw order from the grown strands (as a fit resumed here orders them)
 
 
 def _grow(c: Candidate, sched, config: RenderConfig, stats, step: int, log) -> RenderConfig:
