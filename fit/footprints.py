@@ -95,3 +95,42 @@ def particle_footprints(layout: HairLayout, hair: HairParams, camera: Camera) ->
     front = head_z < owner_z
     owner[front] = HEAD
     return owner, np.where(front, head_z, owner_z)
+
+
+class StrandPaint:
+    """A strand's segment splats painted into a box of the image: which pixels of it they show in
+    front of the head."""
+
+    def __init__(self, uv, r, z, head_z: np.ndarray):
+        h, w = head_z.shape
+        self.y0, self.x0 = max(int(np.min(uv[:, 1] - r)), 0), max(int(np.min(uv[:, 0] - r)), 0)
+        y1, x1 = min(int(np.max(uv[:, 1] + r)) + 1, h), min(int(np.max(uv[:, 0] + r)) + 1, w)
+        if self.y0 >= y1 or self.x0 >= x1:
+            self.y0, self.x0, y1, x1 = 0, 0, 0, 0
+        ys, xs = np.arange(self.y0, y1) + 0.5, np.arange(self.x0, x1) + 0.5
+        nxt = np.minimum(np.arange(len(r)) + 1, len(r) - 1)  # a strand's particles, root first
+        inside = segment_mask(xs, ys, uv, uv[nxt] - uv, r, r[nxt] - r)
+        front = (z[:, None, None] > 0) & (z[:, None, None] < head_z[self.y0:y1, self.x0:x1][None])
+        self.mask = np.any(inside & front, axis=0)
+        self.box = (slice(self.y0, y1), slice(self.x0, x1))
+
+    def add_to(self, count: np.ndarray, sign: int) -> None:
+        count[self.box] += sign * self.mask
+
+
+def strand_paintings(layout: HairLayout, hair: HairParams, camera: Camera) -> dict[int, StrandPaint]:
+    """Each real strand's segment splats painted on their own (in front of the head), by strand."""
+    head_z, _ = head_hits(layout, camera)
+    parts = particles_jit(layout, hair)
+    uv, r, z = discs(camera, parts.position, parts.width)
+    return {int(s): StrandPaint(uv[sl], r[sl], z[sl], head_z)
+            for s in np.nonzero(layout.real_strands)[0]
+            for sl in [slice(layout.first[s], layout.first[s] + layout.size[s])]}
+
+
+def exclusive_pixels(paint: dict[int, StrandPaint], shape: tuple[int, int]) -> dict[int, int]:
+    """For each strand, the pixels that it alone covers: what the silhouette loses without it."""
+    count = np.zeros(shape, np.int32)
+    for p in paint.values():
+        p.add_to(count, 1)
+    return {s: int(np.sum(p.mask & (count[p.box] == 1))) for s, p in paint.items()}

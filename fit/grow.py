@@ -12,6 +12,7 @@ The model keeps its sizes (strands, control points, particles), so nothing compi
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import jax.numpy as jnp
@@ -24,13 +25,15 @@ from diffhair.camera import Camera
 from diffhair.model import HairLayout, HairParams, width_profile
 from diffhair.physics import settle
 
-from .footprints import particle_footprints
+from .footprints import exclusive_pixels, particle_footprints, strand_paintings
 
 #: An uncovered region must hold at least this share of the drawn hair, and this many pixels.
 MIN_SHARE = 0.01
 MIN_PIXELS = 24
-#: A strand is free to move when it shows on at most this many pixels.
+#: A strand counts as hidden when it shows on at most this many pixels; any strand is free to
+#: move when it alone covers at most ALONE_PIXELS (the rest of what it covers, others cover too).
 HIDDEN_PIXELS = 4
+ALONE_PIXELS = 4
 #: At most this many strands side by side in one region, and no more strands than this in all
 #: one event.
 MAX_ACROSS = 4
@@ -42,18 +45,22 @@ KEEP_HIDDEN = 0.15
 
 @dataclass(frozen=True)
 class Grown:
-    """What one event did: the strands it laid anew and the regions they went to."""
+    """What one event found and did: the uncovered regions (and their pixels), the strands free
+    to move, and the strands it laid anew and the regions they went to."""
 
-    strands: tuple[int, ...]
-    regions: int
+    gaps: int
     uncovered_px: int
     free: int
+    strands: tuple[int, ...] = ()
+    regions: int = 0
 
     def line(self) -> str:
-        if not self.regions:
+        if not self.gaps:
             return "no uncovered hair to grow into"
-        return (f"grew {len(self.strands)} hidden strands into {self.regions} uncovered regions "
-                f"({self.uncovered_px} px; {self.free} strands were free)")
+        found = f"{self.gaps} uncovered regions ({self.uncovered_px} px)"
+        if not self.strands:
+            return f"{found}, no hidden strand free to grow into them"
+        return f"grew {len(self.strands)} hidden strands into {self.regions} of {found}; {self.free} were free"
 
 
 def uncovered_regions(owner: np.ndarray, hair: np.ndarray) -> list[np.ndarray]:
@@ -131,6 +138,20 @@ def strand_along(path_uv: np.ndarray, camera: Camera, layout: HairLayout, n_poin
     return _lay(np.concatenate([root[None], along]), n_points)
 
 
+def free_strands(layout: HairLayout, hair: HairParams, camera: Camera, owner: np.ndarray) -> list[int]:
+    """The strands that can move without the silhouette losing more than a few pixels, in the
+    order to take them: hidden ones first (nothing in the picture changes), then those that
+    show only over other hair, least shown first; the most particles first among equals (smoother
+    along a long region). :data:`KEEP_HIDDEN` of the strands, where hidden, stay at the back."""
+    real = np.nonzero(layout.real_strands)[0]
+    shown = np.bincount(np.asarray(layout.strand)[owner[owner >= 0]], minlength=layout.n_strands)
+    alone = exclusive_pixels(strand_paintings(layout, hair, camera), owner.shape)
+    order = sorted(real, key=lambda s: (shown[s] > HIDDEN_PIXELS, int(shown[s]), -int(layout.size[s])))
+    hidden = [s for s in order if shown[s] <= HIDDEN_PIXELS]
+    keep = set(hidden[len(hidden) - min(len(hidden), int(np.ceil(KEEP_HIDDEN * len(real)))):])
+    return [int(s) for s in order if s not in keep and alone[int(s)] <= ALONE_PIXELS]
+
+
 def regrow(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np.ndarray
            ) -> tuple[HairParams, Grown]:
     """``hair`` with hidden strands laid along the drawn hair that none covers, seen by
@@ -138,15 +159,11 @@ def regrow(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np.n
     owner, _ = particle_footprints(layout, hair, camera)
     drawn = np.asarray(hair_mask, bool)
     regions = uncovered_regions(owner, drawn)
-    strand_of = np.asarray(layout.strand)
     real = np.nonzero(layout.real_strands)[0]
-    shown = np.bincount(strand_of[owner[owner >= 0]], minlength=layout.n_strands)
-    hidden = [s for s in real if shown[s] <= HIDDEN_PIXELS]
-    # Longest first (the most particles: smoother along a long region); some stay at the back.
-    hidden.sort(key=lambda s: -int(layout.size[s]))
-    free = hidden[: max(len(hidden) - int(np.ceil(KEEP_HIDDEN * len(real))), 0)]
+    free = free_strands(layout, hair, camera, owner) if regions else []
+    found = Grown(len(regions), int(sum(r.sum() for r in regions)), len(free))
     if not regions or not free:
-        return hair, Grown((), 0 if not regions else len(regions), int(sum(r.sum() for r in regions)), len(free))
+        return hair, found
     covered = owner >= 0
     head_uv = np.asarray(camera.project(np.asarray(layout.head_center))[0], np.float64)
     # Pixels per world unit at the head's depth, for widths.
@@ -185,4 +202,4 @@ def regrow(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np.n
         points[used] = pts[used]
     dtype = hair.points.dtype
     grown = HairParams(jnp.asarray(points, dtype), jnp.asarray(widths, dtype))
-    return grown, Grown(tuple(used), n_regions, int(sum(r.sum() for r in regions)), len(free))
+    return grown, dataclasses.replace(found, strands=tuple(int(s) for s in used), regions=n_regions)

@@ -443,7 +443,7 @@ def _regrow(c: Candidate, target: Target, step: int, log) -> None:
     log(f"{c.name}: {grown.line()}")
     if grown.strands:
         _set_initial(c, grown_hair, list(grown.strands))
-    c.grown.append({"step": step, "strands": [int(i) for i in grown.strands], "regions": grown.regions,
+    c.grown.append({"step": step, "strands": list(grown.strands), "regions": grown.regions, "gaps": grown.gaps,
                     "uncovered_px": grown.uncovered_px})
 
 

@@ -20,7 +20,7 @@ from diffhair.camera import Camera
 from diffhair.model import HairLayout, HairParams, particles_jit, width_profile
 from diffhair.spline import dense_curve
 
-from .footprints import discs, head_hits, segment_mask
+from .footprints import StrandPaint, discs, head_hits
 from .metrics import iou
 
 #: The lengths (shares of its fitted length) a strand is tried at: a drawing shows where hair
@@ -47,28 +47,7 @@ def cut_strands(points: np.ndarray, counts: np.ndarray, keep: np.ndarray) -> np.
     return points
 
 
-class _Paint:
-    """A strand's segment splats painted into a box of the image: which pixels of it they show in
-    front of the head."""
-
-    def __init__(self, uv, r, z, head_z: np.ndarray):
-        h, w = head_z.shape
-        self.y0, self.x0 = max(int(np.min(uv[:, 1] - r)), 0), max(int(np.min(uv[:, 0] - r)), 0)
-        y1, x1 = min(int(np.max(uv[:, 1] + r)) + 1, h), min(int(np.max(uv[:, 0] + r)) + 1, w)
-        if self.y0 >= y1 or self.x0 >= x1:
-            self.y0, self.x0, y1, x1 = 0, 0, 0, 0
-        ys, xs = np.arange(self.y0, y1) + 0.5, np.arange(self.x0, x1) + 0.5
-        nxt = np.minimum(np.arange(len(r)) + 1, len(r) - 1)  # a strand's particles, root first
-        inside = segment_mask(xs, ys, uv, uv[nxt] - uv, r, r[nxt] - r)
-        front = (z[:, None, None] > 0) & (z[:, None, None] < head_z[self.y0:y1, self.x0:x1][None])
-        self.mask = np.any(inside & front, axis=0)
-        self.box = (slice(self.y0, y1), slice(self.x0, x1))
-
-    def add_to(self, count: np.ndarray, sign: int) -> None:
-        count[self.box] += sign * self.mask
-
-
-def _gain(old: _Paint, new: _Paint, count: np.ndarray, drawn: np.ndarray) -> int:
+def _gain(old: StrandPaint, new: StrandPaint, count: np.ndarray, drawn: np.ndarray) -> int:
     """Pixels matched better with ``new`` in place of ``old`` (a strand's paintings), the other
     strands' coverage being ``count`` less the old one."""
     y0, x0 = min(old.y0, new.y0), min(old.x0, new.x0)
@@ -107,7 +86,7 @@ def tip_cuts(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np
     f = np.asarray(width_profile(t, float(layout.shift_x)))
     strands = list(np.nonzero(layout.real_strands)[0])
     span = {s: slice(layout.first[s], layout.first[s] + layout.size[s]) for s in strands}
-    paint = {s: _Paint(uv[span[s]], r[span[s]], z[span[s]], head_z) for s in strands}
+    paint = {s: StrandPaint(uv[span[s]], r[span[s]], z[span[s]], head_z) for s in strands}
     count = np.zeros(drawn.shape, np.int32)
     for s in strands:
         paint[s].add_to(count, 1)
@@ -131,7 +110,7 @@ def tip_cuts(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np
             if KEEP[i] * cum[s, -1] < min_length:
                 break
             part = slice(start + i * n, start + (i + 1) * n)
-            cut = _Paint(c_uv[part], c_r[part], c_z[part], head_z)
+            cut = StrandPaint(c_uv[part], c_r[part], c_z[part], head_z)
             g = _gain(paint[s], cut, count, drawn)
             if g > best_gain:
                 best, best_gain = (i, cut), g

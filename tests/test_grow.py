@@ -63,9 +63,10 @@ def _long_view(size=128):
 
 
 def test_regrow_lays_hidden_strands_along_a_drawn_tail():
-    """A drawing of the long template with a twin tail added beside it: hidden strands (and only
-    hidden ones) are laid along the tail, rooted on the scalp, and cover it; the strands that
-    showed are untouched, bit for bit; the model keeps its sizes."""
+    """A drawing of the long template with a twin tail added beside it: strands the silhouette
+    does not need (none covers more than a few pixels alone) are laid along the tail, rooted on
+    the scalp, and cover it; the hair that was drawn is still covered; the other strands are
+    untouched, bit for bit; the model keeps its sizes."""
     layout, hair, camera = _long_view()
     owner, _ = footprints.particle_footprints(layout, hair, camera)
     shown = owner >= 0
@@ -74,10 +75,11 @@ def test_regrow_lays_hidden_strands_along_a_drawn_tail():
     tail = _band(shown.shape, (right - 4, mid_y - 20), (min(right + 30, 126), 124), 14) & ~shown
     drawn = shown | tail
     grown, info = grow.regrow(layout, hair, camera, drawn)
-    assert info.regions == 1 and 1 <= len(info.strands) <= grow.MAX_ACROSS
+    assert info.gaps == info.regions == 1 and 1 <= len(info.strands) <= grow.MAX_ACROSS
+    assert info.line().startswith(f"grew {len(info.strands)} hidden strands into 1 of 1 uncovered regions")
     strand = np.asarray(layout.strand)
-    visible = set(strand[owner[owner >= 0]])
-    assert not visible & set(info.strands)
+    alone = footprints.exclusive_pixels(footprints.strand_paintings(layout, hair, camera), shown.shape)
+    assert all(alone[s] <= grow.ALONE_PIXELS for s in info.strands)
     others = np.setdiff1d(np.arange(layout.n_strands), info.strands)
     assert np.array_equal(np.asarray(grown.points)[others], np.asarray(hair.points)[others])
     assert np.array_equal(np.asarray(grown.widths)[others], np.asarray(hair.widths)[others])
@@ -88,6 +90,7 @@ def test_regrow_lays_hidden_strands_along_a_drawn_tail():
     after, _ = footprints.particle_footprints(layout, grown, camera)
     new = np.isin(strand[np.maximum(after, 0)], info.strands) & (after >= 0)
     assert (new & tail).sum() > 0.6 * tail.sum()
+    assert (shown & (after < 0)).sum() <= grow.ALONE_PIXELS * len(info.strands)
     assert (new & ~drawn).sum() < 0.35 * tail.sum()  # the lock's ends taper; it stays in the tail
 
 
@@ -95,8 +98,9 @@ def test_regrow_leaves_covered_hair_alone():
     layout, hair, camera = _long_view()
     owner, _ = footprints.particle_footprints(layout, hair, camera)
     grown, info = grow.regrow(layout, hair, camera, owner >= 0)
-    assert info.strands == () and info.regions == 0
+    assert info.strands == () and info.regions == 0 and info.gaps == 0
     assert grown is hair
+    assert info.line() == "no uncovered hair to grow into"
 
 
 @pytest.mark.slow
