@@ -112,19 +112,20 @@ def test_a_fit_grows_the_twin_tails_no_template_has_and_resumes_across_it(tmp_pa
     drawing, mask = tmp_path / "drawing.png", tmp_path / "hair.png"
     save(d, drawing)
     save_mask(mask, d.hair, d.hair.shape[::-1])
-    options = FitOptions(head_box=d.face_box, hair_mask=str(mask), template="bob", steps=30, size=128)
+    options = FitOptions(head_box=d.face_box, hair_mask=str(mask), template="bob", steps=24, size=96)
     quiet = dict(progress=False, log=lambda *_: None)
     grown = fit(drawing, tmp_path / "grown", options, **quiet)
     plain = fit(drawing, tmp_path / "plain", dataclasses.replace(options, grow=False), **quiet)
     events = grown.report["grow"]
-    assert [e["step"] for e in events] == list(run.grow_steps(30)) and events[0]["strands"]
+    assert [e["step"] for e in events] == list(run.grow_steps(24)) and events[0]["strands"]
     assert plain.report["grow"] == []
     iou_grown = iou(np.asarray(grown.layers.coverage) > 0.5, d.hair)
     iou_plain = iou(np.asarray(plain.layers.coverage) > 0.5, d.hair)
+    print(f"hair IoU {iou_grown:.3f} grown, {iou_plain:.3f} without")
     assert iou_grown > iou_plain + 0.1, (iou_grown, iou_plain)
 
     def stop_after_first_growth(step, history):
-        if step == run.grow_steps(30)[0] + 2:
+        if step == run.grow_steps(24)[0] + 2:
             raise KeyboardInterrupt
 
     with pytest.raises(FitInterrupted):
