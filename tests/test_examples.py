@@ -102,3 +102,26 @@ def test_the_bench_comparison_example_pairs_this_tree_with_a_revision():
     fps = said["figures"]["gl_fps"]
     assert fps["better"] == "higher" and fps["this"] > 0 and fps["revision"] > 0
     assert 0.5 < fps["ratio"] < 2.0
+
+
+def test_the_eval_comparison_example_pairs_two_runs_by_seed(tmp_path):
+    """``examples/compare_evals.py`` on two eval folders (written here as ``diffhair eval``
+    writes them): every shared seed is a row, worst of the second run first, the means are the
+    runs' own, and the sheet has a strip a drawing."""
+    runs = {"before": {1: 0.5, 2: 0.9, 3: 0.7}, "after": {1: 0.8, 2: 0.95, 3: 0.6, 4: 0.9}}
+    for name, ious in runs.items():
+        drawings = []
+        for seed, v in ious.items():
+            fit_dir = tmp_path / name / f"color-{seed}" / "fit"
+            fit_dir.mkdir(parents=True)
+            Image.new("RGB", (32, 32), (200, 100, 50)).save(fit_dir.parent / "drawing.png")
+            Image.new("RGBA", (32, 32), (0, 0, 0, 0)).save(fit_dir / "render.png")
+            drawings.append({"seed": seed, "kind": "color", "traits": {"style": "bob"}, "template": "bob",
+                             "hair_iou": v, "silhouette_chamfer_px": 10 * (1 - v), "seconds": 60.0})
+        (tmp_path / name / "summary.json").write_text(json.dumps({"summary": {}, "drawings": drawings}))
+    said = _example("compare_evals.py", tmp_path / "before", tmp_path / "after", "--out", tmp_path / "sheet.png")
+    rows = [ln for ln in said.splitlines() if re.match(r"\| \d", ln)]
+    assert [int(ln.split("|")[1]) for ln in rows] == [3, 1, 2]  # seed 4 is in one run only
+    assert "0.500 -> 0.800" in rows[1]
+    assert "hair IoU mean 0.700" in said and "hair IoU mean 0.783" in said
+    assert _size(tmp_path / "sheet.png")[1] == 3 * 192 + 2 * 4
