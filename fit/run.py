@@ -210,7 +210,7 @@ class Candidate:
         self.style = _palette_style(style, target)
         layout, hair, shading = build(self.style)
         self.layout, self.hair0 = pad_model(layout, hair, *sizes)
-        self.template_hair = self.hair0  # hair0 changes where strands grow (_set_initial); this does not
+        self.template_hair = self.hair0  # hair0 changes where strands grow (_set_initial); the trim's floor does not
         self.grown: list[dict] = []  # the growth events, for the report
         self.shading0 = shading
         w, h = target.work_size
@@ -540,7 +540,8 @@ def _finish(out: Path, target: Target, cand: Candidate, style: Style, hair, shad
     metrics = score(np.asarray(layers.coverage), np.asarray(layers.outline), np.asarray(layers.highlight),
                     target.hair, target.lines, target.highlight)
     geo = losses.plausibility(np.asarray(hair.points), cand.layout.counts, style.head_center, style.head_radius)
-    base = losses.plausibility(np.asarray(cand.template_hair.points), cand.layout.counts, style.head_center,
+    # Each strand against its initial shape: the template's, or where it grew, the grown one.
+    base = losses.plausibility(np.asarray(cand.hair0.points), cand.layout.counts, style.head_center,
                                style.head_radius)
     real = cand.layout.real_strands
     rep = {
