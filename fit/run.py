@@ -661,7 +661,7 @@ def _load_checkpoint(path: Path, fingerprint: dict, steps: int) -> dict | None:
             _check_checkpoint_meta(meta)
             meta["p"] = [z[f"p{i}"] for i in range(meta["n_p"])]
             meta["s"] = [z[f"s{i}"] for i in range(meta["n_s"])]
-            meta["h0"] = (z["h0_points"], z["h0_widths"])
+            meta["h0"] = (z["h0_points"], z["h0_widths"]) if {"h0_points", "h0_widths"} <= set(z.files) else None
     except (OSError, ValueError, KeyError, TypeError, UnicodeDecodeError, zipfile.BadZipFile, EOFError) as e:
         raise DiffhairError(f"--resume: {path} is not a diffhair checkpoint ({e})") from None
     if meta["fingerprint"] != fingerprint:
@@ -726,9 +726,9 @@ def _restore(ckpt: dict, p, state):
 
 def _restore_initial(c: Candidate, ckpt: dict) -> None:
     """The candidate's initial shape as the checkpointed fit had grown it."""
-    points, widths = ckpt["h0"]
-    if points.shape != c.hair0.points.shape or widths.shape != c.hair0.widths.shape:
+    if ckpt["h0"] is None or ckpt["h0"][0].shape != c.hair0.points.shape or ckpt["h0"][1].shape != c.hair0.widths.shape:
         raise DiffhairError("--resume: the checkpoint does not match this version's model")
+    points, widths = ckpt["h0"]
     c.hair0 = type(c.hair0)(jnp.asarray(points, c.hair0.points.dtype), jnp.asarray(widths, c.hair0.widths.dtype))
     c.problem = c.problem._replace(hair0=c.hair0)
     c.grown = list(ckpt.get("grown", []))

@@ -393,6 +393,24 @@ def test_resuming_with_fewer_steps_than_the_checkpoint_is_refused(tmp_path, caps
     _one_line_exit_2(code, capsys.readouterr().err.strip().splitlines(), "give --steps 40 or more")
 
 
+def test_a_checkpoint_without_the_initial_shape_is_refused_on_resume(tmp_path, capsys):
+    """The checkpoint keeps the initial shape as growth left it (the offsets are from it): one
+    without it cannot be resumed to the uninterrupted fit."""
+    from diffhair.fit.run import CHECKPOINT, FitOptions
+
+    out = tmp_path / "o"
+    out.mkdir()
+    meta = {"fingerprint": FitOptions(head_box=BOB_BOX).fingerprint((DRAWINGS / "bob.png").read_bytes()),
+            "template": "bob", "step": 2, "history": [{"total": 1.0}] * 2, "phase": "main", "planned": 2,
+            "n_p": 1, "n_s": 1}
+    buf = io.BytesIO()
+    np.savez(buf, meta=np.frombuffer(json.dumps(meta).encode(), np.uint8), p0=np.zeros(3), s0=np.zeros(3))
+    (out / CHECKPOINT).write_bytes(buf.getvalue())
+    code = main(["fit", str(DRAWINGS / "bob.png"), "--out", str(out), "--head-box", ",".join(map(str, BOB_BOX)),
+                 "--resume", "--steps", "30"])
+    _one_line_exit_2(code, capsys.readouterr().err.strip().splitlines(), "does not match this version's model")
+
+
 def test_the_code_version_follows_the_source(tmp_path):
     import diffhair
     from diffhair.fit.run import code_version, source_hash
