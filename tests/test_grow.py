@@ -112,7 +112,8 @@ def test_a_fit_grows_the_twin_tails_no_template_has_and_resumes_across_it(tmp_pa
     drawing, mask = tmp_path / "drawing.png", tmp_path / "hair.png"
     save(d, drawing)
     save_mask(mask, d.hair, d.hair.shape[::-1])
-    options = FitOptions(head_box=d.face_box, hair_mask=str(mask), template="bob", steps=24, size=96)
+    options = FitOptions(head_box=d.face_box, hair_mask=str(mask), template="bob", steps=24, size=96,
+                         refine=False, trim=False)  # neither bears on growth; both cost compiles
     quiet = dict(progress=False, log=lambda *_: None)
     grown = fit(drawing, tmp_path / "grown", options, **quiet)
     plain = fit(drawing, tmp_path / "plain", dataclasses.replace(options, grow=False), **quiet)
