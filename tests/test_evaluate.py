@@ -40,7 +40,7 @@ def test_summary_table_and_sheet_put_the_worst_fit_first():
 def test_eval_cli_fits_generated_drawings_and_scores_them_against_their_truth(tmp_path, capsys):
     out = tmp_path / "ev"
     assert main(["eval", "--generated", "1", "--seed", "5", "--out", str(out), "--steps", "1", "--size", "64",
-                 "--template", "bob", "--head", "cranium"]) == 0
+                 "--template", "bob", "--head", "cranium", "--no-grow"]) == 0
     assert "hair IoU mean" in capsys.readouterr().out
     report = json.loads((out / "summary.json").read_text())
     (row,) = report["drawings"]
@@ -56,6 +56,7 @@ def test_eval_cli_fits_generated_drawings_and_scores_them_against_their_truth(tm
     assert 0.3 < row["hair_iou"] < 1.0 and row["template"] == "bob"
     # The fit stood on the cranium: a disc on the chin, larger than the face box it was given.
     fit_report = json.loads((out / "color-5" / "fit" / "report.json").read_text())
+    assert fit_report["options"]["grow"] is False and fit_report["grow"] == []  # --no-grow reached the fit
     face, skull = fit_report["head_box"], fit_report["cranium_box"]
     assert np.allclose(face, truth.face_box, atol=0.01) and abs(skull[3] - face[3]) < 0.2
     assert skull[2] - skull[0] > 1.1 * (face[2] - face[0])
