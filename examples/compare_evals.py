@@ -24,7 +24,9 @@ def _rows(folder: Path) -> dict[int, dict]:
 
 
 def _picture(path: Path) -> np.ndarray:
-    """An RGB picture in [0, 1], a transparent one over white."""
+    """An RGB picture in [0, 1], a transparent one over white; grey where a failed fit left none."""
+    if not path.exists():
+        return np.full((64, 64, 3), 0.8)
     with Image.open(path) as im:
         a = np.asarray(im.convert("RGBA"), np.float64) / 255.0
     return a[..., :3] * a[..., 3:] + (1.0 - a[..., 3:])

@@ -1,13 +1,14 @@
-"""Strands grown into drawn hair that nothing covers, from strands that show nowhere.
+"""Strands grown into drawn hair that nothing covers, from strands the silhouette does not need.
 
 A template's strands can only bend so far from where they start: a twin tail, a spike, a lock
 over the shoulder that no template has stays uncovered however long Adam runs, while the
 strands at the back of the head, hidden behind it and the front hair, take no part in the
 picture. Between Adam steps, as 3D Gaussian splatting moves its Gaussians, :func:`regrow` lays
-such hidden strands along the uncovered regions instead: each region's middle line is traced
-from where it meets the fitted hair (or comes nearest the head) to its far end, lifted to the
-depth of the head's centre, rooted on the scalp next to it, and given the region's thickness.
-The model keeps its sizes (strands, control points, particles), so nothing compiles again.
+such strands (:func:`free_strands`: hidden ones, and those that show only over other hair)
+along the uncovered regions instead: each region's middle line is traced from where it meets
+the fitted hair (or comes nearest the head) to its far end, lifted to the depth of the head's
+centre, rooted on the scalp next to it, and given the region's thickness. The model keeps its
+sizes (strands, control points, particles), so nothing compiles again.
 """
 
 from __future__ import annotations
@@ -59,8 +60,8 @@ class Grown:
             return "no uncovered hair to grow into"
         found = f"{self.gaps} uncovered regions ({self.uncovered_px} px)"
         if not self.strands:
-            return f"{found}, no hidden strand free to grow into them"
-        return f"grew {len(self.strands)} hidden strands into {self.regions} of {found}; {self.free} were free"
+            return f"{found}, no strand free to grow into them"
+        return f"grew {len(self.strands)} strands into {self.regions} of {found}; {self.free} were free"
 
 
 def uncovered_regions(owner: np.ndarray, hair: np.ndarray) -> list[np.ndarray]:

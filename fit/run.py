@@ -210,7 +210,7 @@ class Candidate:
         self.style = _palette_style(style, target)
         layout, hair, shading = build(self.style)
         self.layout, self.hair0 = pad_model(layout, hair, *sizes)
-        self.template_hair = self.hair0  # hair0 changes where strands grow (_set_initial); the trim's floor does not
+        self.template_hair = self.hair0  # hair0 changes where strands grow (_initial_from); the trim's floor does not
         self.grown: list[dict] = []  # the growth events, for the report
         self.shading0 = shading
         w, h = target.work_size
@@ -437,32 +437,35 @@ def grow_steps(planned: int) -> tuple[int, ...]:
 def _regrow(c: Candidate, target: Target, step: int, log) -> None:
     """One growth event (``fit/grow.py``): the strands it moves start again from their new
     place, which becomes their initial shape (the regularisers' reference), Adam's moments for
-    them cleared."""
+    them cleared. Everything is worked out first and then set at once, so an interruption
+    leaves the candidate either before the event or after it (and a resumed fit runs it again
+    or not, as the checkpoint's events say)."""
     hair, _ = c.stage.hair()
     grown_hair, grown = grow.regrow(c.layout, hair, c.camera, np.asarray(target.maps["hair"][0]) > 0.5)
+    event = {"step": step, "strands": list(grown.strands), "regions": grown.regions, "gaps": grown.gaps,
+             "uncovered_px": grown.uncovered_px}
+    new = _initial_from(c, grown_hair, list(grown.strands)) if grown.strands else None
     log(f"{c.name}: {grown.line()}")
-    if grown.strands:
-        _set_initial(c, grown_hair, list(grown.strands))
-    c.grown.append({"step": step, "strands": list(grown.strands), "regions": grown.regions, "gaps": grown.gaps,
-                    "uncovered_px": grown.uncovered_px})
+    if new is not None:
+        c.hair0, c.problem, c.stage.problem, c.stage.p, c.stage.state, c.stage.positions = new
+    c.grown.append(event)
 
 
-def _set_initial(c: Candidate, hair, strands: list[int]) -> None:
-    """Strands ``strands`` of ``hair`` become the candidate's initial shape and widths, their
-    offsets zero and their Adam moments cleared; the other strands are left as they are."""
+def _initial_from(c: Candidate, hair, strands: list[int]):
+    """The candidate's initial shape, problem, parameters, Adam state and particle positions
+    with strands ``strands`` of ``hair`` as their initial shape and widths, their offsets zero
+    and their Adam moments cleared (Adam's step count stays the fit's: their first steps are
+    bias-corrected as late steps are); the other strands as they are. The next draw order comes
+    from the grown strands (positions None), as a fit resumed here orders them."""
     idx = jnp.asarray(strands)
-    p = c.stage.p
+    p, st = c.stage.p, c.stage.state
     h0 = type(c.hair0)(c.hair0.points.at[idx].set(hair.points[idx]), c.hair0.widths.at[idx].set(hair.widths[idx]))
-    c.hair0 = h0
-    c.problem = c.problem._replace(hair0=h0)
-    c.stage.problem = c.problem
-    c.stage.p = eqx.tree_at(lambda q: (q.offset, q.log_width), p,
-                            (p.offset.at[idx].set(0.0), p.log_width.at[idx].set(jnp.log(hair.widths[idx]))))
-    st = c.stage.state
+    problem = c.problem._replace(hair0=h0)
+    p = eqx.tree_at(lambda q: (q.offset, q.log_width), p,
+                    (p.offset.at[idx].set(0.0), p.log_width.at[idx].set(jnp.log(hair.widths[idx]))))
     clear = lambda m: eqx.tree_at(lambda q: (q.offset, q.log_width), m,  # noqa: E731
                                   (m.offset.at[idx].set(0.0), m.log_width.at[idx].set(0.0)))
-    c.stage.state = st._replace(mu=clear(st.mu), nu=clear(st.nu))
-    c.stage.positions = None  # the next draw order from the grown strands (as a fit resumed here orders them)
+    return h0, problem, problem, p, st._replace(mu=clear(st.mu), nu=clear(st.nu)), None
 
 
 def _grow(c: Candidate, sched, config: RenderConfig, stats, step: int, log) -> RenderConfig:
@@ -727,7 +730,7 @@ def _restore(ckpt: dict, p, state):
 def _restore_initial(c: Candidate, ckpt: dict) -> None:
     """The candidate's initial shape as the checkpointed fit had grown it."""
     if ckpt["h0"] is None or ckpt["h0"][0].shape != c.hair0.points.shape or ckpt["h0"][1].shape != c.hair0.widths.shape:
-        raise DiffhairError("--resume: the checkpoint does not match this version's model")
+        raise DiffhairError("--resume: the checkpoint does not hold this model's initial shape (h0_points, h0_widths)")
     points, widths = ckpt["h0"]
     c.hair0 = type(c.hair0)(jnp.asarray(points, c.hair0.points.dtype), jnp.asarray(widths, c.hair0.widths.dtype))
     c.problem = c.problem._replace(hair0=c.hair0)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -76,7 +77,7 @@ def test_regrow_lays_hidden_strands_along_a_drawn_tail():
     drawn = shown | tail
     grown, info = grow.regrow(layout, hair, camera, drawn)
     assert info.gaps == info.regions == 1 and 1 <= len(info.strands) <= grow.MAX_ACROSS
-    assert info.line().startswith(f"grew {len(info.strands)} hidden strands into 1 of 1 uncovered regions")
+    assert info.line().startswith(f"grew {len(info.strands)} strands into 1 of 1 uncovered regions")
     strand = np.asarray(layout.strand)
     alone = footprints.exclusive_pixels(footprints.strand_paintings(layout, hair, camera), shown.shape)
     assert all(alone[s] <= grow.ALONE_PIXELS for s in info.strands)
@@ -125,11 +126,38 @@ def test_a_fit_grows_the_twin_tails_no_template_has_and_resumes_across_it(tmp_pa
     print(f"hair IoU {iou_grown:.3f} grown, {iou_plain:.3f} without")
     assert iou_grown > iou_plain + 0.1, (iou_grown, iou_plain)
 
-    def stop_after_first_growth(step, history):
-        if step == run.grow_steps(24)[0] + 2:
+    # Stopped two steps after the first event, just before the second (the checkpoint's step is
+    # a growth step), and inside the second (as it logs): each resumed is the uninterrupted fit.
+    first, second = run.grow_steps(24)
+
+    def stop_at(n):
+        def on_step(step, history):
+            if step == n:
+                raise KeyboardInterrupt
+        return on_step
+
+    def log_stops(line):  # every event logs what it found ("... uncovered ...")
+        if log_stops.armed and "uncovered" in line:
+            log_stops.armed = False
             raise KeyboardInterrupt
 
-    with pytest.raises(FitInterrupted):
-        fit(drawing, tmp_path / "cut", options, on_step=stop_after_first_growth, **quiet)
-    fit(drawing, tmp_path / "cut", options, resume=True, **quiet)
-    assert (tmp_path / "cut" / "style.json").read_bytes() == (tmp_path / "grown" / "style.json").read_bytes()
+    log_stops.armed = False
+    for name, kwargs in (("cut_after", dict(on_step=stop_at(first + 2))), ("cut_at", dict(on_step=stop_at(second))),
+                         ("cut_mid", dict(on_step=lambda step, h: setattr(log_stops, "armed", step > first),
+                                          log=log_stops))):
+        with pytest.raises(FitInterrupted):
+            fit(drawing, tmp_path / name, options, progress=False, **({"log": lambda *_: None} | kwargs))
+        fit(drawing, tmp_path / name, options, resume=True, **quiet)
+        assert (tmp_path / name / "style.json").read_bytes() == (tmp_path / "grown" / "style.json").read_bytes(), name
+        assert json.loads((tmp_path / name / "report.json").read_text())["grow"] == events, name
+
+
+def test_unproject_is_the_inverse_of_the_camera_projection():
+    """On a turned, tilted, rolled camera and a non-square image (a transposed rotation would
+    pass a front view, whose rotation is symmetric)."""
+    camera = head_camera(120, 90, head_center=(0.1, 0.2, -0.1), head_radius=1.0, yaw_deg=25.0, pitch_deg=10.0,
+                         roll_deg=12.0)
+    uv = np.array([[3.5, 7.25], [60.0, 45.0], [118.0, 80.5]])
+    world = grow._unproject(camera, uv, 7.5)
+    back, depth = camera.project(world)
+    assert np.allclose(np.asarray(back), uv, atol=1e-3) and np.allclose(np.asarray(depth), 7.5, atol=1e-4)

@@ -408,7 +408,7 @@ def test_a_checkpoint_without_the_initial_shape_is_refused_on_resume(tmp_path, c
     (out / CHECKPOINT).write_bytes(buf.getvalue())
     code = main(["fit", str(DRAWINGS / "bob.png"), "--out", str(out), "--head-box", ",".join(map(str, BOB_BOX)),
                  "--resume", "--steps", "30"])
-    _one_line_exit_2(code, capsys.readouterr().err.strip().splitlines(), "does not match this version's model")
+    _one_line_exit_2(code, capsys.readouterr().err.strip().splitlines(), "does not hold this model's initial shape")
 
 
 def test_the_code_version_follows_the_source(tmp_path):
