@@ -81,7 +81,7 @@ class FitOptions:
     hair_mask: str | None = None  # a user's hair mask (PNG, white = hair) instead of the segmentation's
     hair_layers: tuple[str, ...] = ()  # names of the hair layers of a PSD/ORA drawing (default: by name)
     head: str = "face"  # face: the head sphere fills the face box; cranium: fit/head.py's skull and tilt
-    grow: bool = True  # lay hidden strands along drawn hair that nothing covers (fit/grow.py)
+    grow: bool = True  # lay strands the silhouette does not need along drawn hair nothing covers (fit/grow.py)
 
     def check(self) -> None:
         """DiffhairError, naming the option, for a value no fit takes."""
@@ -373,7 +373,8 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
         clock.lap("refine")
         style = to_style(cand.style, cand.layout, hair, shading)
         stop.check()
-        result = _finish(out, target, cand, style, hair, shading, history, {"trim": trimmed, "refine": refine, "grow": cand.grown}, options,
+        steps_done = {"trim": trimmed, "refine": refine, "grow": cand.grown}
+        result = _finish(out, target, cand, style, hair, shading, history, steps_done, options,
                          clock, config, src, fingerprint, compiles)
     except KeyboardInterrupt:
         raise FitInterrupted(out) from None
@@ -428,7 +429,7 @@ def _step(c: Candidate, sched, history: list, config: RenderConfig, log=print) -
 
 
 def grow_steps(planned: int) -> tuple[int, ...]:
-    """The main-stage steps before which hidden strands are laid along uncovered hair: as the
+    """The main-stage steps before which free strands are laid along uncovered hair: as the
     coarse level ends (the hair has taken the drawing's rough shape) and once more half-way
     through the finer ones (what the first strands grew into no longer shows as a gap)."""
     return tuple(int(round(f * planned)) for f in GROW_AT)
@@ -447,16 +448,17 @@ def _regrow(c: Candidate, target: Target, step: int, log) -> None:
     new = _initial_from(c, grown_hair, list(grown.strands)) if grown.strands else None
     log(f"{c.name}: {grown.line()}")
     if new is not None:
-        c.hair0, c.problem, c.stage.problem, c.stage.p, c.stage.state, c.stage.positions = new
+        c.hair0, c.problem, c.stage.p, c.stage.state = new
+        # The next draw order from the grown strands, as a fit resumed here orders them.
+        c.stage.problem, c.stage.positions = c.problem, None
     c.grown.append(event)
 
 
 def _initial_from(c: Candidate, hair, strands: list[int]):
-    """The candidate's initial shape, problem, parameters, Adam state and particle positions
-    with strands ``strands`` of ``hair`` as their initial shape and widths, their offsets zero
-    and their Adam moments cleared (Adam's step count stays the fit's: their first steps are
-    bias-corrected as late steps are); the other strands as they are. The next draw order comes
-    from the grown strands (positions None), as a fit resumed here orders them."""
+    """The candidate's initial shape, problem, parameters and Adam state with strands
+    ``strands`` of ``hair`` as their initial shape and widths, their offsets zero and their Adam
+    moments cleared (Adam's step count stays the fit's: their first steps are bias-corrected as
+    late steps are); the other strands as they are."""
     idx = jnp.asarray(strands)
     p, st = c.stage.p, c.stage.state
     h0 = type(c.hair0)(c.hair0.points.at[idx].set(hair.points[idx]), c.hair0.widths.at[idx].set(hair.widths[idx]))
@@ -465,7 +467,7 @@ def _initial_from(c: Candidate, hair, strands: list[int]):
                     (p.offset.at[idx].set(0.0), p.log_width.at[idx].set(jnp.log(hair.widths[idx]))))
     clear = lambda m: eqx.tree_at(lambda q: (q.offset, q.log_width), m,  # noqa: E731
                                   (m.offset.at[idx].set(0.0), m.log_width.at[idx].set(0.0)))
-    return h0, problem, problem, p, st._replace(mu=clear(st.mu), nu=clear(st.nu)), None
+    return h0, problem, p, st._replace(mu=clear(st.mu), nu=clear(st.nu))
 
 
 def _grow(c: Candidate, sched, config: RenderConfig, stats, step: int, log) -> RenderConfig:

@@ -374,40 +374,43 @@ def test_a_checkpoint_of_other_code_is_refused_on_resume(tmp_path, capsys, code)
     _one_line_exit_2(code, capsys.readouterr().err.strip().splitlines(), "another version of diffhair")
 
 
+def _resume_from(out, meta, *args) -> int:
+    """``fit --resume`` of bob.png from a checkpoint of ``meta`` and one-element arrays."""
+    from diffhair.fit.run import CHECKPOINT
+
+    buf = io.BytesIO()
+    np.savez(buf, meta=np.frombuffer(json.dumps(meta).encode(), np.uint8), p0=np.zeros(3), s0=np.zeros(3))
+    (out / CHECKPOINT).write_bytes(buf.getvalue())
+    return main(["fit", str(DRAWINGS / "bob.png"), "--out", str(out), "--head-box", ",".join(map(str, BOB_BOX)),
+                 "--resume", *args])
+
+
 @pytest.mark.parametrize("planned, done", [(40, 10), (20, 40)])
 def test_resuming_with_fewer_steps_than_the_checkpoint_is_refused(tmp_path, capsys, planned, done):
     """A fit continues with as many steps as it was started with, or more (the extra ones at
     the schedule's end); fewer would be another fit, neither the started one nor a fresh one."""
-    from diffhair.fit.run import CHECKPOINT, FitOptions
+    from diffhair.fit.run import FitOptions
 
     out = tmp_path / "o"
     out.mkdir()
     meta = {"fingerprint": FitOptions(head_box=BOB_BOX).fingerprint((DRAWINGS / "bob.png").read_bytes()),
             "template": "bob", "step": done, "history": [{"total": 1.0}] * done, "phase": "main",
             "planned": planned, "n_p": 1, "n_s": 1}
-    buf = io.BytesIO()
-    np.savez(buf, meta=np.frombuffer(json.dumps(meta).encode(), np.uint8), p0=np.zeros(3), s0=np.zeros(3))
-    (out / CHECKPOINT).write_bytes(buf.getvalue())
-    code = main(["fit", str(DRAWINGS / "bob.png"), "--out", str(out), "--head-box", ",".join(map(str, BOB_BOX)),
-                 "--resume", "--steps", "30"])
+    code = _resume_from(out, meta, "--steps", "30")
     _one_line_exit_2(code, capsys.readouterr().err.strip().splitlines(), "give --steps 40 or more")
 
 
 def test_a_checkpoint_without_the_initial_shape_is_refused_on_resume(tmp_path, capsys):
     """The checkpoint keeps the initial shape as growth left it (the offsets are from it): one
     without it cannot be resumed to the uninterrupted fit."""
-    from diffhair.fit.run import CHECKPOINT, FitOptions
+    from diffhair.fit.run import FitOptions
 
     out = tmp_path / "o"
     out.mkdir()
     meta = {"fingerprint": FitOptions(head_box=BOB_BOX).fingerprint((DRAWINGS / "bob.png").read_bytes()),
             "template": "bob", "step": 2, "history": [{"total": 1.0}] * 2, "phase": "main", "planned": 2,
             "n_p": 1, "n_s": 1}
-    buf = io.BytesIO()
-    np.savez(buf, meta=np.frombuffer(json.dumps(meta).encode(), np.uint8), p0=np.zeros(3), s0=np.zeros(3))
-    (out / CHECKPOINT).write_bytes(buf.getvalue())
-    code = main(["fit", str(DRAWINGS / "bob.png"), "--out", str(out), "--head-box", ",".join(map(str, BOB_BOX)),
-                 "--resume", "--steps", "30"])
+    code = _resume_from(out, meta, "--steps", "30")
     _one_line_exit_2(code, capsys.readouterr().err.strip().splitlines(), "does not hold this model's initial shape")
 
 
