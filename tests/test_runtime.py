@@ -32,9 +32,10 @@ def test_large_buffers_freed_and_allocated_again_take_no_new_pages():
     took, kept = _faults("")
     off, system = _faults("system")
     assert took and not off
-    # glibc's default: each 64 MB buffer is a fresh mmap, faulted in page by page (numpy asks for
-    # huge pages, so fewer faults than 4 KB pages would take); kept, the heap's pages serve again.
-    assert system > 500, system
+    # glibc's default: each 64 MB buffer is a fresh mmap, faulted in page by page. numpy asks for
+    # huge pages: where the kernel grants them (CI's does) a buffer takes 32 faults of 2 MB, where
+    # it does not, thousands of 4 KB ones. Kept, the heap's pages serve again.
+    assert system >= 5 * (64 // 2), system
     assert kept < system / 20, (kept, system)
 
 
