@@ -1,6 +1,7 @@
 """Fit the three example drawings and write the pictures the README and docs/fitting.md show:
 docs/images/fits/NAME.compare.png (drawing | fit | overlay, from the fit's own compare.png),
-NAME.turn.png (the fit at -30, 0 and +30 degrees of yaw) and docs/images/fits/summary.json (the
+NAME.turn.png (the fit at -30, 0 and +30 degrees of yaw, drawn by the real-time GL renderer: the
+look ``diffhair view`` shows, and no JAX compile for each style's sizes) and docs/images/fits/summary.json (the
 scores against the SVG ground truth).
 
     python examples/make_fit_pictures.py [--fits DIR] [--out docs/images/fits]
@@ -19,9 +20,9 @@ from PIL import Image
 
 from diffhair import build, head_camera
 from diffhair.fit import FitOptions, fit
+from diffhair.gl import GLRenderer
 from diffhair.fit.metrics import iou, silhouette_chamfer
 from diffhair.io import save_png
-from diffhair.render import Renderer, Sharpness
 from diffhair.style import load_style
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -53,13 +54,14 @@ def main() -> None:
                          "gt_highlight_iou": round(iou(hl, gh), 4),
                          "outline_chamfer_px": round(report["outline_chamfer_px"], 3)}
         layout, hair, shading = build(style, settle=False)
-        renderer = Renderer(layout, 256, 256)
+        renderer = GLRenderer(layout, 256, 256)
         views = []
         for yaw in (-30.0, 0.0, 30.0):
             cam = head_camera(256, 256, head_center=style.head_center, head_radius=style.head_radius, yaw_deg=yaw)
-            comp = np.asarray(renderer(hair, shading, cam, Sharpness.hard()).composite)
+            comp = renderer.render(hair, shading, cam).composite
             a = comp[..., 3:]
             views.append(comp[..., :3] * a + (1 - a))
+        renderer.release()
         save_png(args.out / f"{name}.turn.png", np.concatenate(views, axis=1))
         print(name, summary[name])
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")

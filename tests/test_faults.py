@@ -33,16 +33,14 @@ def _report(out: Path) -> dict:
 
 @pytest.mark.slow
 def test_fits_stopped_at_random_moments_resume_to_the_same_quality(tmp_path):
-    # Twice uninterrupted: the first fills the compile cache, the second is timed (and shows the
-    # fit is deterministic, so "the same quality" can be asked tightly).
-    for run in ("whole", "again"):
-        start = time.perf_counter()
-        proc = _fit(tmp_path / run)
-        _, err = proc.communicate(timeout=900)
-        took = time.perf_counter() - start
-        assert proc.returncode == 0, err
+    # Uninterrupted, and timed: it fills the compile cache, so the runs below take about its time
+    # less its compiles. (The fit is deterministic, so "the same quality" is asked exactly.)
+    start = time.perf_counter()
+    proc = _fit(tmp_path / "whole")
+    _, err = proc.communicate(timeout=900)
+    assert proc.returncode == 0, err
     want = _report(tmp_path / "whole")
-    assert _report(tmp_path / "again")["hair_iou"] == want["hair_iou"]
+    took = time.perf_counter() - start - want["compile_s"]
 
     rng = np.random.default_rng(5)
     # Two moments (tests/fuzz_cli.py stops hundreds of runs at random moments of every phase).

@@ -398,8 +398,11 @@ def test_fits_stay_plausible_from_other_angles(fitted_examples, name):
     assert geo["inside_head"] == 0
     assert ref["length"].min() * 0.85 <= geo["length"].min() and geo["length"].max() <= ref["length"].max() * 1.15
     assert geo["turning"].max() <= ref["turning"].max() + 1.0
-    for yaw in (-30.0, 30.0):
-        camera = head_camera(128, 128, head_center=style.head_center, head_radius=style.head_radius, yaw_deg=yaw)
-        layers = Renderer(layout, 128, 128)(hair, shading, camera, Sharpness.hard())
+    cameras = [head_camera(128, 128, head_center=style.head_center, head_radius=style.head_radius, yaw_deg=yaw)
+               for yaw in (-30.0, 30.0)]
+    renderer = Renderer(layout, 128, 128)
+    renderer.plan_views([(hair, shading, camera) for camera in cameras], Sharpness.hard())  # one compile for both
+    for camera in cameras:
+        layers = renderer(hair, shading, camera, Sharpness.hard())
         cov = np.asarray(layers.coverage)
         assert np.isfinite(np.asarray(layers.composite)).all() and (cov > 0.5).mean() > 0.05
