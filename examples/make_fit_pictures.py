@@ -20,8 +20,8 @@ from PIL import Image
 
 from diffhair import build, head_camera
 from diffhair.fit import FitOptions, fit
-from diffhair.gl import GLRenderer
 from diffhair.fit.metrics import iou, silhouette_chamfer
+from diffhair.gl import GLRenderer
 from diffhair.io import save_png
 from diffhair.style import load_style
 

@@ -33,14 +33,16 @@ def _report(out: Path) -> dict:
 
 @pytest.mark.slow
 def test_fits_stopped_at_random_moments_resume_to_the_same_quality(tmp_path):
-    # Uninterrupted, and timed: it fills the compile cache, so the runs below take about its time
-    # less its compiles. (The fit is deterministic, so "the same quality" is asked exactly.)
+    # Uninterrupted, and timed: it fills the compile cache, so each run below takes about its time
+    # less its compiles (where the cache is off, every run compiles everything again). The fit is
+    # deterministic, so "the same quality" is asked exactly.
     start = time.perf_counter()
     proc = _fit(tmp_path / "whole")
     _, err = proc.communicate(timeout=900)
     assert proc.returncode == 0, err
     want = _report(tmp_path / "whole")
-    took = time.perf_counter() - start - want["compile_s"]
+    cached = os.environ.get("DIFFHAIR_CACHE", "on").lower() not in ("", "0", "off", "none")  # diffhair.runtime
+    took = time.perf_counter() - start - (want["compile_s"] if cached else 0.0)
 
     rng = np.random.default_rng(5)
     # Two moments (tests/fuzz_cli.py stops hundreds of runs at random moments of every phase).

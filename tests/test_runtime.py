@@ -36,7 +36,7 @@ def test_large_buffers_freed_and_allocated_again_take_no_new_pages():
     # huge pages: where the kernel grants them (CI's does) a buffer takes 32 faults of 2 MB, where
     # it does not, thousands of 4 KB ones. Kept, the heap's pages serve again.
     assert system >= 5 * (64 // 2), system
-    assert kept < system / 20, (kept, system)
+    assert kept < max(system / 20, 16), (kept, system)  # a few of the interpreter's own, at most
 
 
 _MAPS = """
