@@ -7,8 +7,9 @@ picture. Between Adam steps, as 3D Gaussian splatting moves its Gaussians, :func
 such strands (:func:`free_strands`: hidden ones, and those that show only over other hair)
 along the uncovered regions instead: each region's middle line is traced from where it meets
 the fitted hair (or comes nearest the head) to its far end, lifted to the depth of the head's
-centre, rooted on the scalp next to it, and given the region's thickness. The model keeps its
-sizes (strands, control points, particles), so nothing compiles again.
+centre (in front of the head where it crosses the head's image), rooted on the scalp next to it,
+and given the region's thickness. The model keeps its sizes (strands, control points,
+particles), so nothing compiles again.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from diffhair.camera import Camera
 from diffhair.model import HairLayout, HairParams, width_profile
 from diffhair.physics import settle
 
-from .footprints import exclusive_pixels, particle_footprints, strand_paintings
+from .footprints import exclusive_pixels, head_hits, particle_footprints, strand_paintings
 
 #: An uncovered region must hold at least this share of the drawn hair, and this many pixels.
 MIN_SHARE = 0.01
@@ -42,6 +43,8 @@ MAX_GROWN = 12
 #: This share of the real strands, if hidden, always stays where it is: the back of the head must
 #: stay covered from other views.
 KEEP_HIDDEN = 0.15
+#: A strand laid across the head's image runs this many radii in front of the head's surface.
+FRONT_GAP = 0.1
 
 
 @dataclass(frozen=True)
@@ -108,10 +111,11 @@ def _smooth(path: np.ndarray, sigma: float) -> np.ndarray:
     return ndimage.gaussian_filter1d(path, sigma, axis=0, mode="nearest")
 
 
-def _unproject(camera: Camera, uv: np.ndarray, depth: float) -> np.ndarray:
-    """World points at camera depth ``depth`` seen at pixels ``uv`` (n, 2)."""
+def _unproject(camera: Camera, uv: np.ndarray, depth) -> np.ndarray:
+    """World points at camera depth ``depth`` (one, or one per pixel) seen at pixels ``uv`` (n, 2)."""
     f, c = np.asarray(camera.focal, np.float64), np.asarray(camera.principal, np.float64)
-    pc = np.concatenate([(uv - c) / f * depth, np.full((len(uv), 1), depth)], axis=1)
+    depth = np.broadcast_to(np.asarray(depth, np.float64), (len(uv),))[:, None]
+    pc = np.concatenate([(uv - c) / f * depth, depth], axis=1)
     return np.asarray(camera.eye, np.float64) + pc @ np.asarray(camera.rotation, np.float64)
 
 
@@ -123,15 +127,24 @@ def _lay(polyline: np.ndarray, n: int) -> np.ndarray:
     return np.stack([np.interp(at, cum, polyline[:, k]) for k in range(polyline.shape[1])], axis=1)
 
 
-def strand_along(path_uv: np.ndarray, camera: Camera, layout: HairLayout, n_points: int) -> np.ndarray:
+def strand_along(path_uv: np.ndarray, camera: Camera, layout: HairLayout, n_points: int,
+                 head_depth: np.ndarray) -> np.ndarray:
     """Control points (n_points, 3) of a strand rooted on the scalp beside the path's start and
-    running along the path at the depth of the head's centre."""
+    running along the path at the depth of the head's centre, or, where the path crosses the
+    head's image (a lock over the face, hair over the crown), just in front of the head: hair
+    seen there is in front of it, and behind it the head would hide the strand. ``head_depth``
+    is the head's camera depth at each pixel, infinite off the head (``head_hits``)."""
     centre = np.asarray(layout.head_center, np.float64)
     radius = float(layout.head_radius)
     depth = float(np.asarray(camera.to_camera(centre))[2])
-    along = _unproject(camera, path_uv, depth)
-    # The root: on the scalp, in the direction of the path's start seen from the head's centre,
-    # turned a little towards the back (a lock leaves the scalp behind the hairline it frames).
+    h, w = head_depth.shape
+    px = np.clip(path_uv.astype(int), 0, (w - 1, h - 1))
+    front = head_depth[px[:, 1], px[:, 0]] - FRONT_GAP * radius
+    along = _unproject(camera, path_uv, np.minimum(depth, front))
+    # The root: on the scalp, in the direction of the path's start seen from the head's centre
+    # (over the head's image, the scalp just behind the start: a lock over the forehead hangs from
+    # under the fringe it meets), turned a little towards the back (a lock leaves the scalp
+    # behind the hairline it frames).
     out = along[0] - centre
     back = np.asarray(camera.rotation, np.float64)[2]  # the camera's z: away from the eye
     out = out / max(np.linalg.norm(out), 1e-9) + 0.35 * back
@@ -143,13 +156,17 @@ def free_strands(layout: HairLayout, hair: HairParams, camera: Camera, owner: np
     """The strands that can move without the silhouette losing more than a few pixels, in the
     order to take them: hidden ones first (nothing in the picture changes), then those that
     show only over other hair, least shown first; the most particles first among equals (smoother
-    along a long region). :data:`KEEP_HIDDEN` of the strands, where hidden, stay at the back."""
+    along a long region). Of the hidden strands, the :data:`KEEP_HIDDEN` share of all strands
+    that lies farthest back stays there: the back of the head must stay covered from other views."""
     real = np.nonzero(layout.real_strands)[0]
     shown = np.bincount(np.asarray(layout.strand)[owner[owner >= 0]], minlength=layout.n_strands)
     alone = exclusive_pixels(strand_paintings(layout, hair, camera), owner.shape)
     order = sorted(real, key=lambda s: (shown[s] > HIDDEN_PIXELS, int(shown[s]), -int(layout.size[s])))
     hidden = [s for s in order if shown[s] <= HIDDEN_PIXELS]
-    keep = set(hidden[len(hidden) - min(len(hidden), int(np.ceil(KEEP_HIDDEN * len(real)))):])
+    depth = np.asarray(camera.to_camera(hair.points), np.float64)[..., 2]  # (strands, points)
+    counts = np.asarray(layout.counts)
+    mean_depth = {s: float(depth[s, :counts[s]].mean()) for s in hidden}
+    keep = set(sorted(hidden, key=lambda s: -mean_depth[s])[:int(np.ceil(KEEP_HIDDEN * len(real)))])
     return [int(s) for s in order if s not in keep and alone[int(s)] <= ALONE_PIXELS]
 
 
@@ -167,7 +184,8 @@ def regrow(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np.n
         return hair, found
     covered = owner >= 0
     head_uv = np.asarray(camera.project(np.asarray(layout.head_center))[0], np.float64)
-    # Pixels per world unit at the head's depth, for widths.
+    head_depth, _ = head_hits(layout, camera)
+    # Pixels per world unit at the head's depth: how wide a typical strand looks.
     depth = float(np.asarray(camera.to_camera(np.asarray(layout.head_center)))[2])
     px_per_unit = float(np.asarray(camera.pixel_scale(np.asarray(depth))))
     peak = float(np.max(np.asarray(width_profile(np.linspace(0, 1, 65), float(layout.shift_x)))))
@@ -192,9 +210,13 @@ def regrow(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np.n
             s = free[len(used)]
             side = (j - 0.5 * (k - 1)) * lane
             c = int(layout.counts[s])
-            points[s, :c] = strand_along(path + side * normal, camera, layout, c)
+            points[s, :c] = strand_along(path + side * normal, camera, layout, c, head_depth)
             points[s, c:] = points[s, c - 1]
-            widths[s] = 1.3 * lane / px_per_unit / peak  # lanes overlap a little: no gaps between them
+            # Lanes overlap a little: no gaps between them. Pixels per world unit at the strand's
+            # own depth (nearer than the head's centre where it runs in front of the face).
+            scale = float(np.asarray(camera.pixel_scale(np.asarray(np.mean(
+                np.asarray(camera.to_camera(points[s, :c]))[:, 2])))))
+            widths[s] = 1.3 * lane / scale / peak
             used.append(s)
         n_regions += 1
         covered = covered | region

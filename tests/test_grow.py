@@ -95,6 +95,47 @@ def test_regrow_lays_hidden_strands_along_a_drawn_tail():
     assert (new & ~drawn).sum() < 0.35 * tail.sum()  # the lock's ends taper; it stays in the tail
 
 
+def test_a_lock_drawn_over_the_face_is_grown_in_front_of_it():
+    """A lock hanging from the fringe over the face (where the head, not hair, shows): the strands
+    laid along it run in front of the head, so they show there; at the head centre's depth the
+    face would hide them, and the gap would stay."""
+    layout, hair, camera = _long_view()
+    owner, _ = footprints.particle_footprints(layout, hair, camera)
+    face = owner == footprints.HEAD
+    ys, xs = np.nonzero(face)
+    cx, top = int(np.median(xs)), int(np.percentile(ys, 10))  # below the fringe (past a few gaps above)
+    lock = _band(face.shape, (cx, top - 4), (cx + 4, top + 14), 9) & face  # clear of the chin
+    assert lock.sum() > 100
+    shown = owner >= 0
+    drawn = shown | lock
+    grown, info = grow.regrow(layout, hair, camera, drawn)
+    assert info.regions == 1 and info.strands
+    after, _ = footprints.particle_footprints(layout, grown, camera)
+    strand = np.asarray(layout.strand)
+    new = np.isin(strand[np.maximum(after, 0)], info.strands) & (after >= 0)
+    assert (new & lock).sum() > 0.6 * lock.sum()
+    assert (new & ~drawn).sum() < 0.35 * lock.sum()  # it stays in the lock
+    assert (shown & (after < 0)).sum() <= grow.ALONE_PIXELS * len(info.strands)
+
+
+def test_the_hidden_strands_kept_at_the_back_are_the_farthest_back():
+    style = template("bob")  # 19 of its 49 strands are hidden from the front, and 8 stay
+    layout, hair, _ = build(style)
+    camera = head_camera(128, 128, head_center=style.head_center, head_radius=style.head_radius)
+    owner, _ = footprints.particle_footprints(layout, hair, camera)
+    real = np.nonzero(layout.real_strands)[0]
+    shown = np.bincount(np.asarray(layout.strand)[owner[owner >= 0]], minlength=layout.n_strands)
+    alone = footprints.exclusive_pixels(footprints.strand_paintings(layout, hair, camera), owner.shape)
+    hidden = {int(s) for s in real if shown[s] <= grow.HIDDEN_PIXELS}
+    kept = hidden - set(grow.free_strands(layout, hair, camera, owner))
+    hidden -= {s for s in kept if alone[s] > grow.ALONE_PIXELS}  # held for what they alone cover
+    kept &= hidden
+    assert len(kept) == min(len(hidden), int(np.ceil(grow.KEEP_HIDDEN * len(real)))) > 0
+    depth = np.asarray(camera.to_camera(hair.points))[..., 2]
+    mean = {s: depth[s, :int(layout.counts[s])].mean() for s in hidden}
+    assert min(mean[s] for s in kept) >= max(mean[s] for s in hidden - kept)
+
+
 def test_regrow_leaves_covered_hair_alone():
     layout, hair, camera = _long_view()
     owner, _ = footprints.particle_footprints(layout, hair, camera)
