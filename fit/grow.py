@@ -40,8 +40,8 @@ ALONE_PIXELS = 4
 #: one event.
 MAX_ACROSS = 4
 MAX_GROWN = 12
-#: This share of the real strands, if hidden, always stays where it is: the back of the head must
-#: stay covered from other views.
+#: This share of the real strands, the hidden ones farthest back, always stays where it is: the
+#: back of the head must stay covered from other views.
 KEEP_HIDDEN = 0.15
 #: A strand laid across the head's image runs this many radii in front of the head's surface.
 FRONT_GAP = 0.1
