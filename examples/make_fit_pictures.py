@@ -1,8 +1,8 @@
 """Fit the three example drawings and write the pictures the README and docs/fitting.md show:
 docs/images/fits/NAME.compare.png (drawing | fit | overlay, from the fit's own compare.png),
 NAME.turn.png (the fit at -30, 0 and +30 degrees of yaw, drawn by the real-time GL renderer: the
-look ``diffhair view`` shows, and no JAX compile for each style's sizes) and docs/images/fits/summary.json (the
-scores against the SVG ground truth).
+look ``diffhair view`` shows, and no JAX compile for each style's sizes) and
+docs/images/fits/summary.json (the scores against the SVG ground truth).
 
     python examples/make_fit_pictures.py [--fits DIR] [--out docs/images/fits]
 

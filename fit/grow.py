@@ -119,6 +119,11 @@ def _unproject(camera: Camera, uv: np.ndarray, depth) -> np.ndarray:
     return np.asarray(camera.eye, np.float64) + pc @ np.asarray(camera.rotation, np.float64)
 
 
+def _pixels_per_unit(camera: Camera, points: np.ndarray) -> float:
+    """How many pixels a world unit spans at the mean camera depth of ``points`` (n, 3)."""
+    return float(np.asarray(camera.pixel_scale(np.asarray(np.mean(np.asarray(camera.to_camera(points))[:, 2])))))
+
+
 def _lay(polyline: np.ndarray, n: int) -> np.ndarray:
     """``n`` points evenly in arc length along a polyline."""
     seg = np.linalg.norm(np.diff(polyline, axis=0), axis=1)
@@ -185,9 +190,7 @@ def regrow(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np.n
     covered = owner >= 0
     head_uv = np.asarray(camera.project(np.asarray(layout.head_center))[0], np.float64)
     head_depth, _ = head_hits(layout, camera)
-    # Pixels per world unit at the head's depth: how wide a typical strand looks.
-    depth = float(np.asarray(camera.to_camera(np.asarray(layout.head_center)))[2])
-    px_per_unit = float(np.asarray(camera.pixel_scale(np.asarray(depth))))
+    px_per_unit = _pixels_per_unit(camera, np.asarray(layout.head_center)[None])  # how wide a typical strand looks
     peak = float(np.max(np.asarray(width_profile(np.linspace(0, 1, 65), float(layout.shift_x)))))
     points = np.array(hair.points, np.float64)
     widths = np.array(hair.widths, np.float64)
@@ -212,11 +215,9 @@ def regrow(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np.n
             c = int(layout.counts[s])
             points[s, :c] = strand_along(path + side * normal, camera, layout, c, head_depth)
             points[s, c:] = points[s, c - 1]
-            # Lanes overlap a little: no gaps between them. Pixels per world unit at the strand's
-            # own depth (nearer than the head's centre where it runs in front of the face).
-            scale = float(np.asarray(camera.pixel_scale(np.asarray(np.mean(
-                np.asarray(camera.to_camera(points[s, :c]))[:, 2])))))
-            widths[s] = 1.3 * lane / scale / peak
+            # Lanes overlap a little: no gaps between them. At the strand's own depth: nearer than
+            # the head's centre where it runs in front of the face.
+            widths[s] = 1.3 * lane / _pixels_per_unit(camera, points[s, :c]) / peak
             used.append(s)
         n_regions += 1
         covered = covered | region
