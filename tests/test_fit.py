@@ -246,7 +246,59 @@ def test_tip_trim_cuts_back_what_the_drawing_does_not_show():
     assert np.all((got[short] >= 0.7 - 0.05) & (got[short] <= 0.9))
     assert iou(mask(trimmed), drawn) > iou(mask(hair), drawn) + 0.005
     _, untouched = trim.trim_tips(layout, hair, camera, mask(hair))
-    assert untouched["strands_cut"] == 0
+    assert untouched["strands_cut"] == untouched["strands_drawn_out"] == 0
+    assert untouched["strands_widened"] == untouched["strands_narrowed"] == 0
+
+
+def test_cut_strands_draw_a_strand_on_along_its_tip():
+    layout, hair, _ = build(template("long"))
+    keep = np.ones(layout.n_strands)
+    keep[3] = 1.2
+    out = trim.cut_strands(hair.points, layout.counts, keep)
+    old = np.asarray(hair.points, np.float64)
+    curve, cum = dense_curve(old, layout.counts, samples=128, xp=np)
+    new_curve, new_cum = dense_curve(out, layout.counts, samples=128, xp=np)
+    assert new_cum[3, -1] == pytest.approx(1.2 * cum[3, -1], rel=0.02)
+    assert np.allclose(out[3, 0], old[3, 0])  # the root stays
+    # The old strand is the new one's first five sixths; past it, the new one runs on straight.
+    gap = np.linalg.norm(curve[3][:, None] - new_curve[3][None], axis=-1).min(axis=1).max()
+    assert gap < 0.01 * cum[3, -1]
+    tip = new_curve[3][new_cum[3] > 1.02 * cum[3, -1]]
+    d = np.diff(tip, axis=0)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    assert np.min(d @ d[0]) > 0.99
+
+
+def test_tip_trim_draws_out_and_widens_what_the_drawing_shows_more_of():
+    """A drawing of the long template with two strands longer and one wider than the style's:
+    the trim draws those two out and widens the third (and changes little else), and the render
+    matches the drawing better."""
+    style = template("long")
+    layout, hair, _ = build(style)
+    size = 384
+    camera = head_camera(size, size, head_center=style.head_center, head_radius=style.head_radius)
+    render = Renderer(layout, size, size)
+
+    def mask(h):
+        return np.asarray(render(h, *_shading_and(camera, style)).coverage) > 0.5
+
+    owner, _ = footprints.particle_footprints(layout, hair, camera)
+    shown = np.asarray(layout.strand)[owner[owner >= 0]]
+    tip_px = np.bincount(shown[np.asarray(layout.t)[owner[owner >= 0]] > 0.8], minlength=layout.n_strands)
+    longer = np.argsort(tip_px)[-2:]
+    wider = [s for s in np.argsort(np.bincount(shown, minlength=layout.n_strands))[::-1] if s not in longer][0]
+    keep = np.ones(layout.n_strands)
+    keep[longer] = 1.15
+    widths = np.array(hair.widths)
+    widths[wider] *= 1.25
+    drawn = mask(HairParams(jnp.asarray(trim.cut_strands(hair.points, layout.counts, keep), jnp.float32),
+                            jnp.asarray(widths, jnp.float32)))
+    got_keep, got_scale, _, _ = trim.tip_cuts(layout, hair, camera, drawn, max_length=np.inf)
+    assert np.all(got_keep[longer] >= 1.05) and np.sum(got_keep != 1.0) <= 4
+    assert got_scale[wider] >= 1.1 and got_keep[wider] == 1.0
+    trimmed, info = trim.trim_tips(layout, hair, camera, drawn)
+    assert info["strands_drawn_out"] >= 2 and info["strands_widened"] >= 1
+    assert iou(mask(trimmed), drawn) > iou(mask(hair), drawn) + 0.005
 
 
 def _shading_and(camera, style):
