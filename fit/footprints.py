@@ -99,7 +99,9 @@ def particle_footprints(layout: HairLayout, hair: HairParams, camera: Camera) ->
 
 class StrandPaint:
     """A strand's segment splats painted into a box of the image: which pixels of it they show in
-    front of the head."""
+    front of the head. Each splat is tested only over its own bounding box (a tapered capsule
+    lies inside the box of its two end discs): the same pixels as testing every splat over the
+    strand's whole box, at a small part of the work."""
 
     def __init__(self, uv, r, z, head_z: np.ndarray):
         h, w = head_z.shape
@@ -107,12 +109,20 @@ class StrandPaint:
         y1, x1 = min(int(np.max(uv[:, 1] + r)) + 1, h), min(int(np.max(uv[:, 0] + r)) + 1, w)
         if self.y0 >= y1 or self.x0 >= x1:
             self.y0, self.x0, y1, x1 = 0, 0, 0, 0
-        ys, xs = np.arange(self.y0, y1) + 0.5, np.arange(self.x0, x1) + 0.5
-        nxt = np.minimum(np.arange(len(r)) + 1, len(r) - 1)  # a strand's particles, root first
-        inside = segment_mask(xs, ys, uv, uv[nxt] - uv, r, r[nxt] - r)
-        front = (z[:, None, None] > 0) & (z[:, None, None] < head_z[self.y0:y1, self.x0:x1][None])
-        self.mask = np.any(inside & front, axis=0)
+        self.mask = np.zeros((y1 - self.y0, x1 - self.x0), bool)
         self.box = (slice(self.y0, y1), slice(self.x0, x1))
+        nxt = np.minimum(np.arange(len(r)) + 1, len(r) - 1)  # a strand's particles, root first
+        d, dr = uv[nxt] - uv, r[nxt] - r
+        lo = np.minimum(uv, uv[nxt]) - np.maximum(r, r[nxt])[:, None]
+        hi = np.maximum(uv, uv[nxt]) + np.maximum(r, r[nxt])[:, None]
+        for i in np.nonzero(z > 0)[0]:
+            sx0, sx1 = max(int(lo[i, 0]), self.x0), min(int(hi[i, 0]) + 1, x1)
+            sy0, sy1 = max(int(lo[i, 1]), self.y0), min(int(hi[i, 1]) + 1, y1)
+            if sx0 >= sx1 or sy0 >= sy1:
+                continue
+            inside = segment_mask(np.arange(sx0, sx1) + 0.5, np.arange(sy0, sy1) + 0.5, uv[i:i + 1], d[i:i + 1],
+                                  r[i:i + 1], dr[i:i + 1])[0]
+            self.mask[sy0 - self.y0:sy1 - self.y0, sx0 - self.x0:sx1 - self.x0] |= inside & (z[i] < head_z[sy0:sy1, sx0:sx1])
 
     def add_to(self, count: np.ndarray, sign: int) -> None:
         count[self.box] += sign * self.mask

@@ -111,10 +111,10 @@ def _best(trials: list[tuple[float, object, StrandPaint]], current: StrandPaint,
 
 def _greedy(trials: dict[int, list[tuple[float, object, StrandPaint]]], paint: dict[int, StrandPaint],
             count: np.ndarray, drawn: np.ndarray) -> dict[int, object]:
-    """Each strand's value among its ``trials`` (as :func:`_best` takes them), the change that gains most taken first: a
-    strand's gain is worked out again against the others as they stand before it is taken (its
-    neighbours may since have covered what it would), and none is taken that gains under
-    :data:`MIN_GAIN_PX`. ``paint`` and ``count`` are updated to the changes taken."""
+    """Each strand's value among its ``trials`` (as :func:`_best` takes them), the change that
+    gains most taken first: a strand's gain is worked out again against the others as they stand
+    before it is taken (its neighbours may since have covered what it would), and none is taken
+    that gains under :data:`MIN_GAIN_PX`. ``paint`` and ``count`` are updated to the changes taken."""
     heap = [(-_best(tr, paint[s], count, drawn)[0], s) for s, tr in trials.items() if tr]
     heapq.heapify(heap)
     chosen = {}
@@ -148,8 +148,9 @@ def tip_cuts(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np
     its width, ``camera`` seeing the drawing whose hair mask is ``hair_mask``, and the painted
     hair's IoU with the mask before and after. The changes are taken best first, each against the
     others as they stand (:func:`_greedy`), so of two strands whose tips stray over the same
-    pixels one is cut, then the other only if that still gains; none is cut shorter than ``min_length`` or drawn out longer than ``max_length``, or into the
-    head. Only strands that show hair outside the drawn silhouette are tried shorter."""
+    pixels one is cut, then the other only if that still gains. None is cut shorter than
+    ``min_length``, or drawn out longer than ``max_length`` or into the head; only strands that
+    show hair outside the drawn silhouette are tried shorter."""
     drawn = np.asarray(hair_mask, bool)
     head_z, _ = head_hits(layout, camera)
     parts = particles_jit(layout, hair)
@@ -214,13 +215,21 @@ def trim_tips(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: n
     gets shorter than :data:`SHORTEST` of the shortest strand of ``initial`` (the style the fit
     started from; default ``hair``) or longer than :data:`LONGEST` of its longest."""
     lengths = strand_lengths(layout, hair if initial is None else initial)
-    keep, scale, before, after = tip_cuts(layout, hair, camera, hair_mask, SHORTEST * float(lengths.min()),
-                                          LONGEST * float(lengths.max()))
+    longest = LONGEST * float(lengths.max())
+    keep, scale, before, after = tip_cuts(layout, hair, camera, hair_mask, SHORTEST * float(lengths.min()), longest)
+    if np.any(keep != 1.0) or np.any(scale != 1.0):
+        points = cut_strands(hair.points, layout.counts, keep)
+        # The spline through the points laid again is as long as the curve they were laid on only
+        # to within a percent or so: a strand drawn out to the cap is brought back under it.
+        _, cum = dense_curve(points, layout.counts, xp=np)
+        over = (keep > 1.0) & (cum[:, -1] > longest)
+        if np.any(over):
+            keep[over] *= 0.99 * longest / cum[over, -1]
+            points = cut_strands(hair.points, layout.counts, keep)
+        hair = HairParams(jnp.asarray(points, hair.points.dtype),
+                          jnp.asarray(np.asarray(hair.widths, np.float64) * scale, hair.widths.dtype))
     info = {"strands_cut": int(np.sum(keep < 1.0)), "strands_drawn_out": int(np.sum(keep > 1.0)),
             "length_kept_min": float(keep.min()), "length_kept_max": float(keep.max()),
             "strands_widened": int(np.sum(scale > 1.0)), "strands_narrowed": int(np.sum(scale < 1.0)),
             "iou_before": before, "iou_after": after}
-    if np.any(keep != 1.0) or np.any(scale != 1.0):
-        hair = HairParams(jnp.asarray(cut_strands(hair.points, layout.counts, keep), hair.points.dtype),
-                          jnp.asarray(np.asarray(hair.widths, np.float64) * scale, hair.widths.dtype))
     return hair, info

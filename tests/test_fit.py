@@ -201,6 +201,29 @@ def test_particle_footprints_show_what_the_renderer_shows():
     assert head.any() and not (head & hair_px).mean() > 0.02
 
 
+def test_a_strand_painting_is_every_splat_tested_over_the_strand_s_whole_box():
+    """``StrandPaint`` tests each segment splat over its own box only: the same pixels as the
+    slow reference (every splat over the strand's whole box), in front of the head and behind it."""
+    style = template("spiky")
+    layout, hair, _ = build(style)
+    camera = head_camera(192, 192, head_center=style.head_center, head_radius=style.head_radius, yaw_deg=35.0)
+    head_z, _ = footprints.head_hits(layout, camera)
+    parts = particles_jit(layout, hair)
+    uv, r, z = footprints.discs(camera, parts.position, parts.width)
+    hidden = 0
+    for s in np.nonzero(layout.real_strands)[0]:
+        sl = slice(layout.first[s], layout.first[s] + layout.size[s])
+        paint = footprints.StrandPaint(uv[sl], r[sl], z[sl], head_z)
+        u, rr, zz = uv[sl], r[sl], z[sl]
+        ys, xs = np.arange(paint.box[0].start, paint.box[0].stop) + 0.5, np.arange(paint.box[1].start, paint.box[1].stop) + 0.5
+        nxt = np.minimum(np.arange(len(rr)) + 1, len(rr) - 1)
+        inside = footprints.segment_mask(xs, ys, u, u[nxt] - u, rr, rr[nxt] - rr)
+        front = (zz[:, None, None] > 0) & (zz[:, None, None] < head_z[paint.box][None])
+        assert np.array_equal(paint.mask, np.any(inside & front, axis=0)), s
+        hidden += int(np.sum(np.any(inside & ~front, axis=0) & ~paint.mask))
+    assert hidden > 0  # the view has splats the head hides: the test sees the depth test too
+
+
 def test_cut_strands_follow_the_old_curve():
     layout, hair, _ = build(template("long"))
     keep = np.ones(layout.n_strands)
