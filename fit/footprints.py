@@ -122,7 +122,8 @@ class StrandPaint:
                 continue
             inside = segment_mask(np.arange(sx0, sx1) + 0.5, np.arange(sy0, sy1) + 0.5, uv[i:i + 1], d[i:i + 1],
                                   r[i:i + 1], dr[i:i + 1])[0]
-            self.mask[sy0 - self.y0:sy1 - self.y0, sx0 - self.x0:sx1 - self.x0] |= inside & (z[i] < head_z[sy0:sy1, sx0:sx1])
+            front = z[i] < head_z[sy0:sy1, sx0:sx1]
+            self.mask[sy0 - self.y0:sy1 - self.y0, sx0 - self.x0:sx1 - self.x0] |= inside & front
 
     def add_to(self, count: np.ndarray, sign: int) -> None:
         count[self.box] += sign * self.mask

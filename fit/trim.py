@@ -27,15 +27,16 @@ from diffhair.spline import dense_curve
 from .footprints import StrandPaint, discs, head_hits
 from .metrics import iou
 
-#: The lengths (shares of its fitted length) a strand is tried at, nearest its own first: a
-#: drawing shows where hair ends, not that half a strand is missing.
+#: The lengths (shares of its fitted length) a strand is tried at, shorter (only where it shows
+#: hair outside the drawn silhouette) and longer; :func:`_best` takes them nearest 1 first. Not
+#: shorter than half: a drawing shows where hair ends, not that half a strand is missing.
 KEEP = np.linspace(0.5, 0.95, 10)
 EXTEND = np.array([1.05, 1.1, 1.15, 1.2])
 #: The widths (shares of its fitted width) a strand is tried at, once its length is chosen.
 WIDEN = np.array([0.7, 0.8, 0.9, 1.1, 1.25])
-#: No strand is cut shorter than this share of the initial style's shortest strand, nor drawn out
-#: longer than LONGEST of its longest: lengths stay near the template's (SPEC 3's plausibility
-#: check allows as much).
+#: No strand is cut shorter than this share of the initial style's shortest strand, nor left
+#: longer than LONGEST of its longest by a trial (one already longer can only be cut under it):
+#: lengths stay near the template's (SPEC 3's plausibility check allows as much).
 SHORTEST = 0.85
 LONGEST = 1.15
 #: A change must gain at least this many pixels (drawn hair newly matched, stray hair taken away).
@@ -114,7 +115,11 @@ def _greedy(trials: dict[int, list[tuple[float, object, StrandPaint]]], paint: d
     """Each strand's value among its ``trials`` (as :func:`_best` takes them), the change that
     gains most taken first: a strand's gain is worked out again against the others as they stand
     before it is taken (its neighbours may since have covered what it would), and none is taken
-    that gains under :data:`MIN_GAIN_PX`. ``paint`` and ``count`` are updated to the changes taken."""
+    that gains under :data:`MIN_GAIN_PX`. A strand is scored again only when it comes up: one
+    whose gain grows after a neighbour's change (two tips straying over the same pixels: the
+    second gains only once the first is cut) keeps the lower gain it was queued at, and is not
+    taken if that was under :data:`MIN_GAIN_PX`. ``paint`` and ``count`` are updated to the
+    changes taken."""
     heap = [(-_best(tr, paint[s], count, drawn)[0], s) for s, tr in trials.items() if tr]
     heapq.heapify(heap)
     chosen = {}
@@ -148,9 +153,9 @@ def tip_cuts(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np
     its width, ``camera`` seeing the drawing whose hair mask is ``hair_mask``, and the painted
     hair's IoU with the mask before and after. The changes are taken best first, each against the
     others as they stand (:func:`_greedy`), so of two strands whose tips stray over the same
-    pixels one is cut, then the other only if that still gains. None is cut shorter than
-    ``min_length``, or drawn out longer than ``max_length`` or into the head; only strands that
-    show hair outside the drawn silhouette are tried shorter."""
+    pixels one is cut, then the other only if it was queued with a gain of its own. None is cut
+    shorter than ``min_length``, or drawn out longer than ``max_length`` or into the head; only
+    strands that show hair outside the drawn silhouette are tried shorter."""
     drawn = np.asarray(hair_mask, bool)
     head_z, _ = head_hits(layout, camera)
     parts = particles_jit(layout, hair)

@@ -210,18 +210,23 @@ def test_a_strand_painting_is_every_splat_tested_over_the_strand_s_whole_box():
     head_z, _ = footprints.head_hits(layout, camera)
     parts = particles_jit(layout, hair)
     uv, r, z = footprints.discs(camera, parts.position, parts.width)
-    hidden = 0
-    for s in np.nonzero(layout.real_strands)[0]:
+    # Off the image's top-left corner as well: boxes clipped, pixel coordinates negative.
+    views = [(uv, False), (uv - np.array([70.0, 60.0]), True)]
+    hidden = clipped = 0
+    for (uv, shifted), s in [(v, s) for v in views for s in np.nonzero(layout.real_strands)[0]]:
         sl = slice(layout.first[s], layout.first[s] + layout.size[s])
         paint = footprints.StrandPaint(uv[sl], r[sl], z[sl], head_z)
         u, rr, zz = uv[sl], r[sl], z[sl]
-        ys, xs = np.arange(paint.box[0].start, paint.box[0].stop) + 0.5, np.arange(paint.box[1].start, paint.box[1].stop) + 0.5
+        ys = np.arange(paint.box[0].start, paint.box[0].stop) + 0.5
+        xs = np.arange(paint.box[1].start, paint.box[1].stop) + 0.5
         nxt = np.minimum(np.arange(len(rr)) + 1, len(rr) - 1)
         inside = footprints.segment_mask(xs, ys, u, u[nxt] - u, rr, rr[nxt] - rr)
         front = (zz[:, None, None] > 0) & (zz[:, None, None] < head_z[paint.box][None])
-        assert np.array_equal(paint.mask, np.any(inside & front, axis=0)), s
+        assert np.array_equal(paint.mask, np.any(inside & front, axis=0)), (s, shifted)
         hidden += int(np.sum(np.any(inside & ~front, axis=0) & ~paint.mask))
+        clipped += shifted and paint.x0 == 0 and paint.y0 == 0 and np.min(u - rr[:, None]) < 0
     assert hidden > 0  # the view has splats the head hides: the test sees the depth test too
+    assert clipped > 0
 
 
 def test_cut_strands_follow_the_old_curve():
@@ -289,7 +294,9 @@ def test_cut_strands_draw_a_strand_on_along_its_tip():
     tip = new_curve[3][new_cum[3] > 1.02 * cum[3, -1]]
     d = np.diff(tip, axis=0)
     d /= np.linalg.norm(d, axis=1, keepdims=True)
-    assert np.min(d @ d[0]) > 0.99
+    # Straight on, along the old curve's last stretch.
+    last = curve[3][-1] - curve[3][np.searchsorted(cum[3], 0.95 * cum[3, -1])]
+    assert np.min(d @ (last / np.linalg.norm(last))) > 0.99
 
 
 def test_tip_trim_draws_out_and_widens_what_the_drawing_shows_more_of():
