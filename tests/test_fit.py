@@ -245,11 +245,10 @@ def test_cut_strands_follow_the_old_curve():
         assert gap < 0.01 * cum[s, -1]
 
 
-def test_tip_trim_cuts_back_what_the_drawing_does_not_show():
-    """A drawing of the long template with two strands shorter: the trim cuts those two back,
-    not past the drawn length (where other hair lies under a tip, cutting on gains nothing, and
-    the smallest cut is kept), and the render matches the drawing better; the drawing of the
-    style itself is left alone."""
+def _long_template_view():
+    """The long template seen from the front at 384 px: its layout, hair and camera, a function
+    drawing the hair mask of any hair of its layout (the JAX renderer, hard), the strand each
+    shown pixel belongs to, and how many pixels of each strand's last fifth show."""
     style = template("long")
     layout, hair, _ = build(style)
     size = 384
@@ -260,9 +259,18 @@ def test_tip_trim_cuts_back_what_the_drawing_does_not_show():
         return np.asarray(render(h, *_shading_and(camera, style)).coverage) > 0.5
 
     owner, _ = footprints.particle_footprints(layout, hair, camera)
+    shown = np.asarray(layout.strand)[owner[owner >= 0]]
+    tip_px = np.bincount(shown[np.asarray(layout.t)[owner[owner >= 0]] > 0.8], minlength=layout.n_strands)
+    return layout, hair, camera, mask, shown, tip_px
+
+
+def test_tip_trim_cuts_back_what_the_drawing_does_not_show():
+    """A drawing of the long template with two strands shorter: the trim cuts those two back,
+    not past the drawn length (where other hair lies under a tip, cutting on gains nothing, and
+    the smallest cut is kept), and the render matches the drawing better; the drawing of the
+    style itself is left alone."""
+    layout, hair, camera, mask, _, tip_px = _long_template_view()
     # The two strands whose tips the view shows most (their last fifth's pixels).
-    tip_px = np.bincount(np.asarray(layout.strand)[owner[owner >= 0]][np.asarray(layout.t)[owner[owner >= 0]] > 0.8],
-                         minlength=layout.n_strands)
     short = np.argsort(tip_px)[-2:]
     keep = np.ones(layout.n_strands)
     keep[short] = 0.7
@@ -303,18 +311,7 @@ def test_tip_trim_draws_out_and_widens_what_the_drawing_shows_more_of():
     """A drawing of the long template with two strands longer and one wider than the style's:
     the trim draws those two out and widens the third (and changes little else), and the render
     matches the drawing better."""
-    style = template("long")
-    layout, hair, _ = build(style)
-    size = 384
-    camera = head_camera(size, size, head_center=style.head_center, head_radius=style.head_radius)
-    render = Renderer(layout, size, size)
-
-    def mask(h):
-        return np.asarray(render(h, *_shading_and(camera, style)).coverage) > 0.5
-
-    owner, _ = footprints.particle_footprints(layout, hair, camera)
-    shown = np.asarray(layout.strand)[owner[owner >= 0]]
-    tip_px = np.bincount(shown[np.asarray(layout.t)[owner[owner >= 0]] > 0.8], minlength=layout.n_strands)
+    layout, hair, camera, mask, shown, tip_px = _long_template_view()
     longer = np.argsort(tip_px)[-2:]
     wider = [s for s in np.argsort(np.bincount(shown, minlength=layout.n_strands))[::-1] if s not in longer][0]
     keep = np.ones(layout.n_strands)
