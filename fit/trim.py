@@ -110,30 +110,47 @@ def _best(trials: list[tuple[float, object, StrandPaint]], current: StrandPaint,
     return best
 
 
+def _reach(paintings) -> tuple[int, int, int, int]:
+    """The box (y0, x0, y1, x1) that holds every one of ``paintings``."""
+    return (min(p.box[0].start for p in paintings), min(p.box[1].start for p in paintings),
+            max(p.box[0].stop for p in paintings), max(p.box[1].stop for p in paintings))
+
+
+def _meet(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> bool:
+    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+
+
 def _greedy(trials: dict[int, list[tuple[float, object, StrandPaint]]], paint: dict[int, StrandPaint],
             count: np.ndarray, drawn: np.ndarray) -> dict[int, object]:
     """Each strand's value among its ``trials`` (as :func:`_best` takes them), the change that
-    gains most taken first: a strand's gain is worked out again against the others as they stand
-    before it is taken (its neighbours may since have covered what it would), and none is taken
-    that gains under :data:`MIN_GAIN_PX`. A strand is scored again only when it comes up: one
-    whose gain grows after a neighbour's change (two tips straying over the same pixels: the
-    second gains only once the first is cut) keeps the lower gain it was queued at, and is not
-    taken if that was under :data:`MIN_GAIN_PX`. ``paint`` and ``count`` are updated to the
-    changes taken."""
-    heap = [(-_best(tr, paint[s], count, drawn)[0], s) for s, tr in trials.items() if tr]
+    gains most taken first, and none that gains under :data:`MIN_GAIN_PX`. A strand's gain is
+    worked out again against the others as they stand before it is taken (its neighbours may
+    since have covered what it would), and after each change taken every strand whose trials
+    reach the pixels it changed is scored again and queued at its new gain: of two tips straying
+    over the same pixels, the second gains only once the first is cut. ``paint`` and ``count``
+    are updated to the changes taken."""
+    reach = {s: _reach([paint[s]] + [p for _, _, p in tr]) for s, tr in trials.items() if tr}
+    heap = [(-_best(trials[s], paint[s], count, drawn)[0], s) for s in reach]
     heapq.heapify(heap)
     chosen = {}
     while heap and -heap[0][0] >= MIN_GAIN_PX:
         _, s = heapq.heappop(heap)
+        if s in chosen:  # a stale entry of a strand already changed
+            continue
         gain, value, painting = _best(trials[s], paint[s], count, drawn)
         if heap and gain < -heap[0][0]:
             heapq.heappush(heap, (-gain, s))  # no longer the best: back in line at its gain now
             continue
-        if gain >= MIN_GAIN_PX:
-            paint[s].add_to(count, -1)
-            paint[s] = painting
-            paint[s].add_to(count, 1)
-            chosen[s] = value
+        if gain < MIN_GAIN_PX:
+            continue
+        changed = _reach([paint[s], painting])
+        paint[s].add_to(count, -1)
+        paint[s] = painting
+        paint[s].add_to(count, 1)
+        chosen[s] = value
+        for n, box in reach.items():
+            if n not in chosen and _meet(box, changed):
+                heapq.heappush(heap, (-_best(trials[n], paint[n], count, drawn)[0], n))
     return chosen
 
 
@@ -153,7 +170,7 @@ def tip_cuts(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np
     its width, ``camera`` seeing the drawing whose hair mask is ``hair_mask``, and the painted
     hair's IoU with the mask before and after. The changes are taken best first, each against the
     others as they stand (:func:`_greedy`), so of two strands whose tips stray over the same
-    pixels one is cut, then the other only if it was queued with a gain of its own. None is cut
+    pixels one is cut, then the other where that still gains. None is cut
     shorter than ``min_length``, or drawn out longer than ``max_length`` or into the head; only
     strands that show hair outside the drawn silhouette are tried shorter."""
     drawn = np.asarray(hair_mask, bool)

@@ -328,6 +328,53 @@ def test_tip_trim_draws_out_and_widens_what_the_drawing_shows_more_of():
     assert iou(mask(trimmed), drawn) > iou(mask(hair), drawn) + 0.005
 
 
+def _line_paint(x1: float, shape=(40, 70), y: float = 20.0, r: float = 3.0) -> footprints.StrandPaint:
+    """A straight strand from x 5 to ``x1`` along row ``y``, its billboards ``r`` wide, nothing in
+    front of it."""
+    n = int(x1 - 5) + 1
+    uv = np.stack([np.linspace(5.0, x1, n), np.full(n, y)], axis=1)
+    return footprints.StrandPaint(uv, np.full(n, r), np.ones(n), np.full(shape, np.inf))
+
+
+def test_the_trim_scores_a_strand_again_when_a_neighbour_s_change_lets_it_gain():
+    """Two strands stray past the drawn hair over the same pixels, one also over pixels of its
+    own. Cutting the second gains nothing while the first covers them; once the first is cut
+    (its own stray pays for it), cutting the second takes them away and must be taken too."""
+    drawn = np.zeros((40, 70), bool)
+    drawn[:, :30] = True
+    paint = {0: _line_paint(55.0), 1: _line_paint(45.0)}
+    count = np.zeros(drawn.shape, np.int32)
+    for p in paint.values():
+        p.add_to(count, 1)
+    trials = {s: [(0.5, "cut", _line_paint(27.0))] for s in paint}
+    assert trim._best(trials[1], paint[1], count, drawn)[0] < trim.MIN_GAIN_PX  # alone it gains nothing
+    assert trim._greedy(trials, paint, count, drawn) == {0: "cut", 1: "cut"}
+    assert not np.any((count > 0) & ~drawn)
+
+
+def test_the_trim_neither_draws_a_strand_into_the_head_nor_past_the_longest():
+    """Drawn hair everywhere asks every strand to be longer: a strand whose tip points into the
+    head is not drawn out (what it would add lies inside the head), and none is drawn out past
+    the length cap. (Two checks hold the cap, the trials' and one on the spline laid through the
+    new points; here either alone holds it, so the test fails only with both gone.)"""
+    layout, hair, camera, _, _, _ = _long_template_view()
+    everywhere = np.ones((384, 384), bool)
+    # Strand 0's tip turned to point at the head's centre: drawn on, it would go into the head.
+    points = np.array(hair.points, np.float64)
+    c = int(layout.counts[0])
+    centre, radius = np.asarray(layout.head_center, np.float64), float(layout.head_radius)
+    towards = (centre - points[0, c - 1]) / np.linalg.norm(centre - points[0, c - 1])
+    points[0, c - 2] = points[0, c - 1] - 0.05 * radius * towards
+    points[0, c - 1] += 0.05 * radius * towards
+    bent = HairParams(jnp.asarray(points, jnp.float32), hair.widths)
+    keep, _, _, _ = trim.tip_cuts(layout, bent, camera, everywhere)
+    assert keep[0] <= 1.0 and np.sum(keep > 1.0) >= 3
+    lengths = trim.strand_lengths(layout, hair)
+    trimmed, info = trim.trim_tips(layout, hair, camera, everywhere)
+    assert info["strands_drawn_out"] >= 3
+    assert trim.strand_lengths(layout, trimmed).max() <= trim.LONGEST * lengths.max() + 1e-9
+
+
 def _shading_and(camera, style):
     return build(style)[2], camera, Sharpness.hard()
 
