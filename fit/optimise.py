@@ -3,12 +3,13 @@
 * :class:`AdamStage`: coarse to fine with optax's Adam on every fitted parameter. The target
   walks down its Gaussian pyramid while the renderer sharpens, all inside one compiled step
   (levels and sharpness are arrays), so a whole fit compiles its step once.
-* :func:`refine_shading` (optimistix, Levenberg-Marquardt): with the geometry fixed, the light
+* :func:`shading_candidates` (optimistix, Levenberg-Marquardt): with the geometry fixed, the light
   direction, tone thresholds and highlight parameters are refined on a reduced residual, one
   entry per visible particle and specular sample, no image: does each specular sample's soft
   membership match the drawing's highlight where it lands, and does each particle's tone match
   the drawing's tone there. A handful of parameters by a few thousand residuals gives an exact
   Jacobian by forward mode, where a dense Jacobian of every pixel by every parameter would not fit.
+  The fit renders the candidates and keeps the best (``fit/refine.py``).
 """
 
 from __future__ import annotations
@@ -494,7 +495,7 @@ def search_shading(layout: HairLayout, hair: HairParams, shading: ShadingParams,
     (of the same size: no second compile); the shading as it is where that is no better, or
     (``only_if_apart``) where its highlight already touches the drawn one. Needed because a
     highlight that does not overlap the drawn one has no gradient towards it: the fit runs it
-    before Adam (only if apart), and :func:`refine_shading` again after."""
+    before Adam (only if apart), and :func:`shading_candidates` again after."""
     d = shading_data(layout, hair, shading, camera, maps, max_groups) if data is None else data
     now = _best_skin_threshold(ShadeVars.of(shading), d)
     if only_if_apart and bool(touches_drawn_highlight(now, d)):
@@ -517,29 +518,65 @@ def _best_skin_threshold(v: ShadeVars, d: ShadeData) -> ShadeVars:
     return eqx.tree_at(lambda x: x.skin_threshold, v, thr[jnp.argmin(err_s)])
 
 
-def refine_shading(layout: HairLayout, hair: HairParams, shading: ShadingParams, camera: Camera,
-                   maps: dict, max_steps: int = 20) -> tuple[ShadingParams, dict]:
+@jax.jit
+def tone_cost(v: ShadeVars, d: ShadeData):
+    """The hard errors of the tone boundaries and of the skin's: :func:`shading_cost` less its
+    highlight part."""
+    err_t, err_s = _tone_errors(v.light / jnp.linalg.norm(v.light), d, increasing(v.hair_thresholds),
+                                v.skin_threshold[None])
+    return jnp.trace(err_t) + err_s[0]
+
+
+class ShadingCandidate(NamedTuple):
+    label: str  # where it came from: "fitted" or "searched", "+LM" once refined
+    shading: ShadingParams
+    cost: float  # shading_cost
+    tone_cost: float
+    steps: int  # Levenberg-Marquardt's
+
+
+def shading_candidates(layout: HairLayout, hair: HairParams, shading: ShadingParams, camera: Camera,
+                       maps: dict, max_steps: int = 20) -> list[ShadingCandidate]:
     """Levenberg-Marquardt (optimistix) on :func:`shading_residuals` from the fitted shading and
-    from :func:`search_shading`'s best; of these four the one with the least
-    :func:`shading_cost` is kept (each with the skin boundary that suits its light)."""
+    from :func:`search_shading`'s best: the two starts and their solutions (each with the skin
+    boundary that suits its light), least :func:`shading_cost` first, those no different from an
+    earlier one left out."""
     d = shading_data(layout, hair, shading, camera, maps)
     starts = {"fitted": ShadeVars.of(shading), "searched": search_shading(layout, hair, shading, camera, maps, d)}
-    candidates = []
+    found: list[tuple[str, ShadeVars, int]] = []
     for name, start in starts.items():
         v, n_steps = _solve(start, d, max_steps)
         for label, x, n in ((name, start, 0), (name + "+LM", v, int(n_steps))):
             x = _best_skin_threshold(x, d)
-            candidates.append((float(shading_cost(x, d)), label, x, n))
-    before = candidates[0][0]
-    after, label, v, n_steps = min((c for c in candidates if np.isfinite(c[0])), key=lambda c: c[0])
-    light = v.light / jnp.linalg.norm(v.light)
-    skin = shading.skin_thresholds + (v.skin_threshold - shading.skin_thresholds[-1])  # gaps kept
-    out = eqx.tree_at(lambda s: (s.light_direction, s.hair_thresholds, s.weight, s.shininess, s.spec_threshold,
-                                 s.skin_thresholds),
-                      shading, (light, increasing(v.hair_thresholds), jnp.clip(v.weight, 0.0, 1.0),
-                                jnp.exp(v.log_shininess), v.spec_threshold, skin))
-    return out, {"cost_before": before, "cost_after": after, "kept": label, "steps": n_steps}
+            if not any(_same(x, y) for _, y, _ in found):
+                found.append((label, x, n))
+    out = [ShadingCandidate(label, _shading_of(shading, x), float(shading_cost(x, d)), float(tone_cost(x, d)), n)
+           for label, x, n in found]
+    return sorted((c for c in out if np.isfinite(c.cost)), key=lambda c: c.cost) or out[:1]
 
+
+def _same(a: ShadeVars, b: ShadeVars) -> bool:
+    return all(np.allclose(np.asarray(x), np.asarray(y), rtol=1e-6, atol=1e-7)
+               for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+
+
+def _shading_of(shading: ShadingParams, v: ShadeVars) -> ShadingParams:
+    """``shading`` with the values of ``v`` (the skin's boundaries moved together, gaps kept)."""
+    skin = shading.skin_thresholds + (v.skin_threshold - shading.skin_thresholds[-1])
+    return eqx.tree_at(lambda s: (s.light_direction, s.hair_thresholds, s.weight, s.shininess, s.spec_threshold,
+                                  s.skin_thresholds),
+                       shading, (v.light / jnp.linalg.norm(v.light), increasing(v.hair_thresholds),
+                                 jnp.clip(v.weight, 0.0, 1.0), jnp.exp(v.log_shininess), v.spec_threshold, skin))
+
+
+def refine_shading(layout: HairLayout, hair: HairParams, shading: ShadingParams, camera: Camera,
+                   maps: dict, max_steps: int = 20) -> tuple[ShadingParams, dict]:
+    """Of :func:`shading_candidates`, the one with the least :func:`shading_cost` (the fit
+    chooses among them by their renders instead: ``fit/refine.py``), and what was done."""
+    cands = shading_candidates(layout, hair, shading, camera, maps, max_steps)
+    before = next((c.cost for c in cands if c.label == "fitted"), math.inf)
+    best = cands[0]
+    return best.shading, {"cost_before": before, "cost_after": best.cost, "kept": best.label, "steps": best.steps}
 
 
 @functools.partial(jax.jit, static_argnums=2)

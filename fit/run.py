@@ -39,9 +39,10 @@ from diffhair.templates import TEMPLATES, template
 
 from . import grow, losses, report, trim
 from .metrics import score
-from .optimise import (TERMS, WEIGHTS, AdamStage, Problem, check_gradient_memory, extended, refine_shading, schedule,
-                       search_shading)
+from .optimise import (TERMS, WEIGHTS, AdamStage, Problem, check_gradient_memory, extended, schedule,
+                       search_shading, shading_candidates)
 from .params import FitParams
+from .refine import choose_shading
 from .source import Source, describe, face_tilt, open_source
 from .target import ANALYSIS_SIDE, Target, prepare_target
 
@@ -367,14 +368,23 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
                                            initial=cand.template_hair)
         clock.lap("trim")
         hair = _outside_head(cand, hair)
+        w, h = target.size
+        renderer = Renderer(cand.layout, w, h, config=_scaled(config, w, h), grow=True)
+        camera = _output_camera(target, cand.style)
+        render = lambda sh: renderer(hair, sh, camera, Sharpness.hard())  # noqa: E731
         refine = {}
         if options.refine and target.mode == "color":
-            shading, refine = refine_shading(cand.layout, hair, shading, cand.camera, cand.problem.maps)
-        clock.lap("refine")
+            candidates = shading_candidates(cand.layout, hair, shading, cand.camera, cand.problem.maps)
+            clock.lap("refine")
+            shading, layers, refine = choose_shading(candidates, render, target.highlight)
+        else:
+            clock.lap("refine")
+            layers = render(shading)
+        clock.lap("final_render")
         style = to_style(cand.style, cand.layout, hair, shading)
         stop.check()
         steps_done = {"trim": trimmed, "refine": refine, "grow": cand.grown}
-        result = _finish(out, target, cand, style, hair, shading, history, steps_done, options,
+        result = _finish(out, target, cand, style, hair, layers, history, steps_done, options,
                          clock, config, src, fingerprint, compiles)
     except KeyboardInterrupt:
         raise FitInterrupted(out) from None
@@ -532,16 +542,12 @@ def _output_camera(target: Target, style: Style):
                        head_box=target.cranium_box, roll_deg=target.tilt_deg)
 
 
-def _finish(out: Path, target: Target, cand: Candidate, style: Style, hair, shading, history, steps: dict,
+def _finish(out: Path, target: Target, cand: Candidate, style: Style, hair, layers, history, steps: dict,
             options: FitOptions, clock: "_Clock", config: RenderConfig, src: Source, fingerprint: dict,
             compiles: CompileClock) -> FitResult:
-    """Render at the drawing's size, score, and write every output (``steps``: the reports of
-    the steps after Adam, by name)."""
+    """Score the ``layers`` rendered at the drawing's size and write every output (``steps``:
+    the reports of the steps after Adam, by name)."""
     w, h = target.size
-    camera = _output_camera(target, style)
-    layers = Renderer(cand.layout, w, h, config=_scaled(config, w, h), grow=True)(hair, shading, camera,
-                                                                                 Sharpness.hard())
-    clock.lap("final_render")
     metrics = score(np.asarray(layers.coverage), np.asarray(layers.outline), np.asarray(layers.highlight),
                     target.hair, target.lines, target.highlight)
     geo = losses.plausibility(np.asarray(hair.points), cand.layout.counts, style.head_center, style.head_radius)

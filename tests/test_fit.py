@@ -15,7 +15,7 @@ from PIL import Image
 
 from diffhair.camera import head_camera
 from diffhair.fit import FitOptions, fit, load_drawing, prepare_target
-from diffhair.fit import footprints, losses, optimise, run, trim
+from diffhair.fit import footprints, losses, optimise, refine, run, trim
 from diffhair.fit.metrics import chamfer, iou, silhouette_chamfer
 from diffhair.fit.optimise import TERMS, AdamStage, schedule
 from diffhair.fit.run import Candidate, _plan, _standard_sizes
@@ -397,6 +397,26 @@ def test_the_shading_search_puts_a_moved_highlight_back():
     got = np.asarray(Renderer(layout, 192, 192)(hair, found, camera, Sharpness.hard()).highlight) > 0.5
     assert got.any() and np.linalg.norm(_centroid(got) - _centroid(drawn)) < 8.0
     assert iou(got, drawn) > 0.3
+
+
+def test_the_refinement_keeps_the_shading_whose_render_matches_the_drawn_highlight():
+    """Of two shadings with the same tone errors, the one whose render spills its highlight
+    strips past the drawn ones loses, though its ``shading_cost`` says otherwise: the render at
+    the drawing's size decides, and its layers are what is returned."""
+    layout, hair, shading, camera, layers, _ = _drawn(template("bob"), 192)
+    drawn = np.asarray(layers.highlight) > 0.5
+    spill = eqx.tree_at(lambda s: s.spec_threshold, shading, shading.spec_threshold * 0.3)
+    renderer = Renderer(layout, 192, 192)
+    render = lambda sh: renderer(hair, sh, camera, Sharpness.hard())  # noqa: E731
+    assert np.sum(np.asarray(render(spill).highlight) > 0.5) > 1.3 * drawn.sum()  # it does spill
+    cands = [optimise.ShadingCandidate("searched", spill, 0.1, 0.2, 0),
+             optimise.ShadingCandidate("fitted", shading, 0.5, 0.2, 0)]
+    chosen, got, info = refine.choose_shading(cands, render, drawn)
+    assert chosen is shading and info["kept"] == "fitted"
+    assert refine.highlight_miss(got.highlight, drawn) == 0.0
+    assert info["cost_after"] == info["cost_before"] == 0.2
+    assert refine.highlight_miss(np.zeros((4, 4)), np.zeros((4, 4), bool)) == 0.0  # none drawn, none rendered
+    assert refine.highlight_miss(np.ones((4, 4)), np.zeros((4, 4), bool)) == 1.0
 
 
 # ----------------------------------------------------------------------------- the example drawings
