@@ -355,8 +355,9 @@ def test_the_trim_scores_a_strand_again_when_a_neighbour_s_change_lets_it_gain()
 def test_the_trim_neither_draws_a_strand_into_the_head_nor_past_the_longest():
     """Drawn hair everywhere asks every strand to be longer: a strand whose tip points into the
     head is not drawn out (what it would add lies inside the head), and none is drawn out past
-    the length cap. (Two checks hold the cap, the trials' and one on the spline laid through the
-    new points; here either alone holds it, so the test fails only with both gone.)"""
+    the length cap: the trials' own (given a cap, none past it is tried), and in ``trim_tips`` the
+    two that hold it together (the trials' and one on the spline laid through the new points;
+    there either alone holds it, so that part fails only with both gone)."""
     layout, hair, camera, _, _, _ = _long_template_view()
     everywhere = np.ones((384, 384), bool)
     # Strand 0's tip turned to point at the head's centre: drawn on, it would go into the head.
@@ -370,6 +371,12 @@ def test_the_trim_neither_draws_a_strand_into_the_head_nor_past_the_longest():
     keep, _, _, _ = trim.tip_cuts(layout, bent, camera, everywhere)
     assert keep[0] <= 1.0 and np.sum(keep > 1.0) >= 3
     lengths = trim.strand_lengths(layout, hair)
+    # The trials' own cap: given a longest length, no trial past it is taken.
+    cap = 1.1 * float(np.median(lengths))
+    keep, _, _, _ = trim.tip_cuts(layout, hair, camera, everywhere, max_length=cap)
+    real = np.asarray(layout.real_strands)
+    out = keep[real] > 1.0  # (strands already longer stay as they are)
+    assert np.any(out) and np.all(keep[real][out] * lengths[out] <= cap + 1e-9)
     trimmed, info = trim.trim_tips(layout, hair, camera, everywhere)
     assert info["strands_drawn_out"] >= 3
     assert trim.strand_lengths(layout, trimmed).max() <= trim.LONGEST * lengths.max() + 1e-9
