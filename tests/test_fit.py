@@ -400,7 +400,18 @@ def test_the_shading_search_puts_a_moved_highlight_back():
     assert not bool(optimise.touches_drawn_highlight(optimise.ShadeVars.of(away), d))
     assert float(optimise.shading_cost(optimise.ShadeVars.of(shading), d)) < \
         float(optimise.shading_cost(optimise.ShadeVars.of(away), d))
-    found, _ = optimise.refine_shading(layout, hair, away, camera, maps)
+    v = optimise.ShadeVars.of(away)
+    marked = optimise._spec(v.light, v.weight, jnp.exp(v.log_shininess), d) > v.spec_threshold
+    assert float(optimise.tone_cost(v, d)) + float(optimise.strip_cost(marked, d)) == \
+        pytest.approx(float(optimise.shading_cost(v, d)), abs=1e-6)
+    cands = optimise.shading_candidates(layout, hair, away, camera, maps)
+    labels = [c.label for c in cands]
+    assert "fitted" in labels and len(set(labels)) == len(labels) <= 4
+    assert [c.cost for c in cands] == sorted(c.cost for c in cands)  # least shading_cost first
+    assert all(c.tone_cost <= c.cost + 1e-6 for c in cands)
+    fitted = cands[labels.index("fitted")].shading
+    np.testing.assert_allclose(fitted.light_direction, away.light_direction, atol=1e-6)  # Adam's, as it was
+    found = cands[0].shading  # what refine_shading keeps
     got = np.asarray(Renderer(layout, 192, 192)(hair, found, camera, Sharpness.hard()).highlight) > 0.5
     assert got.any() and np.linalg.norm(_centroid(got) - _centroid(drawn)) < 8.0
     assert iou(got, drawn) > 0.3
