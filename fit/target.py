@@ -315,11 +315,17 @@ def _classify_color(rgb: np.ndarray, box, given_hair: np.ndarray | None = None) 
         + [color.lab2rgb(c[None, None])[0, 0] for c in extra_highlight[:1]],
         "line": [rgb_of[j] for j in range(k) if role[j] == LINE],
     }
-    flat = rgb_of[index]  # the drawing with every pixel at its palette colour
+    flat = _fill_from_regions(rgb_of[index], unsure)  # the drawing with every pixel at its palette colour
+    if tones:
+        # The hair's tone targets are hair tones: its own nearest, where the filled colour is
+        # another class's (a soft or airbrushed crown splits into thin dark bands that count as
+        # ink, and is then filled from the background or the face around it).
+        own = rgb_of[np.asarray(tones)][_nearest(lab.reshape(-1, 3), centres[tones])].reshape(rgb.shape)
+        flat = np.where((labels == HAIR)[..., None], own, flat)
     skins = [j for j in range(k) if role[j] == SKIN]
     lit = max(skins, key=lambda j: centres[j, 0]) if skins else -1
     skin_lit = _fill_from_regions(index == lit, unsure) & (labels == SKIN)
-    return labels, lines, palette | {"flat": _fill_from_regions(flat, unsure), "skin_lit": skin_lit}
+    return labels, lines, palette | {"flat": flat, "skin_lit": skin_lit}
 
 
 def _with_hair(labels: np.ndarray, hair: np.ndarray) -> np.ndarray:

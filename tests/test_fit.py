@@ -64,6 +64,21 @@ def test_target_classes_match_the_svg_ground_truth(name):
     assert max(w, h) == 256 and t.maps["hair"].shape == (3, h, w)
 
 
+def test_the_hair_s_tone_targets_are_hair_colours():
+    """Generated tuning drawing 44: black hair shaded in thin dark bands, which count as ink, so
+    the colours filled in there came from the background and the face round it (59 % of the
+    plain hair's tone targets, and the fitted lit tone went grey). Every tone target of the hair
+    must be one of its palette's hair colours."""
+    from diffhair.fit.drawings import generate
+
+    d = generate(44, 512, "color")
+    t = prepare_target(d.rgb, "color", d.face_box, hair=d.hair)
+    mask = t.maps["tone_mask"] > 0.5
+    hair = np.asarray(t.palette["hair"])
+    off = np.min(np.linalg.norm(t.maps["tone"][mask][:, None] - hair[None], axis=-1), axis=1)
+    assert mask.sum() > 1000 and np.all(off < 1e-6)
+
+
 def test_metrics_on_known_shapes():
     a = np.zeros((40, 40), bool)
     a[10:20, 10:20] = True
