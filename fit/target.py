@@ -316,12 +316,11 @@ def _classify_color(rgb: np.ndarray, box, given_hair: np.ndarray | None = None) 
         "line": [rgb_of[j] for j in range(k) if role[j] == LINE],
     }
     flat = _fill_from_regions(rgb_of[index], unsure)  # the drawing with every pixel at its palette colour
-    if tones:
-        # The hair's tone targets are hair tones: its own nearest, where the filled colour is
-        # another class's (a soft or airbrushed crown splits into thin dark bands that count as
-        # ink, and is then filled from the background or the face around it).
-        own = rgb_of[np.asarray(tones)][_nearest(lab.reshape(-1, 3), centres[tones])].reshape(rgb.shape)
-        flat = np.where((labels == HAIR)[..., None], own, flat)
+    hair_px = labels == HAIR
+    if tones and hair_px.any():
+        # Every hair pixel's tone target is its own nearest hair tone: filled in, a soft or
+        # airbrushed crown (thin dark bands that count as ink) took the background's or the face's.
+        flat[hair_px] = rgb_of[np.asarray(tones)][_nearest(lab[hair_px], centres[tones])]
     skins = [j for j in range(k) if role[j] == SKIN]
     lit = max(skins, key=lambda j: centres[j, 0]) if skins else -1
     skin_lit = _fill_from_regions(index == lit, unsure) & (labels == SKIN)
