@@ -74,12 +74,20 @@ def cut_strands(points: np.ndarray, counts: np.ndarray, keep: np.ndarray) -> np.
     return points
 
 
+def _reach(paintings) -> tuple[int, int, int, int]:
+    """The box (y0, x0, y1, x1) that holds every one of ``paintings``."""
+    return (min(p.box[0].start for p in paintings), min(p.box[1].start for p in paintings),
+            max(p.box[0].stop for p in paintings), max(p.box[1].stop for p in paintings))
+
+
+def _meet(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> bool:
+    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+
+
 def _gain(old: StrandPaint, new: StrandPaint, count: np.ndarray, drawn: np.ndarray) -> int:
     """Pixels matched better with ``new`` in place of ``old`` (a strand's paintings), the other
     strands' coverage being ``count`` less the old one."""
-    y0, x0 = min(old.y0, new.y0), min(old.x0, new.x0)
-    y1 = max(old.box[0].stop, new.box[0].stop)
-    x1 = max(old.box[1].stop, new.box[1].stop)
+    y0, x0, y1, x1 = _reach([old, new])
     box = (slice(y0, y1), slice(x0, x1))
     was = np.zeros((y1 - y0, x1 - x0), bool)
     now = np.zeros_like(was)
@@ -108,16 +116,6 @@ def _best(trials: list[tuple[float, object, StrandPaint]], current: StrandPaint,
         if g > best[0]:
             best = (g, value, painting)
     return best
-
-
-def _reach(paintings) -> tuple[int, int, int, int]:
-    """The box (y0, x0, y1, x1) that holds every one of ``paintings``."""
-    return (min(p.box[0].start for p in paintings), min(p.box[1].start for p in paintings),
-            max(p.box[0].stop for p in paintings), max(p.box[1].stop for p in paintings))
-
-
-def _meet(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> bool:
-    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
 
 
 def _greedy(trials: dict[int, list[tuple[float, object, StrandPaint]]], paint: dict[int, StrandPaint],
