@@ -44,10 +44,14 @@ def max_groups(n_strands: int) -> int:
     return max(64, 4 * int(n_strands))
 
 
+#: Capsules of the body under the head a style may have (GL passes them as a uniform array).
+MAX_CAPSULES = 6
+
+
 def glsl_defines() -> str:
     """The constants above as GLSL ``#define`` lines."""
     values = {"NEAR": NEAR, "FAR": FAR, "MIN_RADIUS_PX": MIN_RADIUS_PX, "FOOTPRINT_SLACK_PX": FOOTPRINT_SLACK_PX,
               "COVERAGE_CUT": COVERAGE_CUT, "EXTRAPOLATE": EXTRAPOLATE,
               "STRIP_DEPTH_TOLERANCE": STRIP_DEPTH_TOLERANCE, "TEETH_PER_LINK": float(TEETH_PER_LINK),
               "STRIP_END_PX": STRIP_END_PX, "ID_CROSS": ID_CROSS, "ID_STEP": ID_STEP}
-    return "\n".join(f"#define {k} {float(v)!r}" for k, v in values.items()) + "\n"
+    return "\n".join([*(f"#define {k} {float(v)!r}" for k, v in values.items()), f"#define MAX_CAPSULES {MAX_CAPSULES}"]) + "\n"

@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .body import as_capsules
 from .constants import ID_CHANNELS
 from .physics import settle as settle_outside
 from .spline import dense_curve, resample_by_arc_length
@@ -80,6 +81,7 @@ class HairLayout(eqx.Module):
     head_center: np.ndarray  # (3,)
     head_radius: np.ndarray  # ()
     shift_x: np.ndarray  # ()
+    body: np.ndarray  # (k, 7) capsules under the head (diffhair.body), k = 0 for none
 
     @property
     def n_strands(self) -> int:
@@ -383,7 +385,8 @@ def build(style: Style, dtype=jnp.float32, *, settle: bool = True) -> tuple[Hair
         counts=counts, strand=strand, t=t, first=first, size=size, spec_index=spec_index,
         spec_strand=strand[spec_index], left=left, right=right,
         levels=np.array([s.level for s in strands]), ids=ids, head_center=center,
-        head_radius=np.asarray(float(style.head_radius)), shift_x=np.asarray(float(style.shift_x)))
+        head_radius=np.asarray(float(style.head_radius)), shift_x=np.asarray(float(style.shift_x)),
+        body=as_capsules(style.body))
     hair = HairParams(jnp.asarray(padded, dtype), jnp.asarray(widths, dtype))
     return layout, hair, shading_params(style.shading, dtype)
 
@@ -411,7 +414,7 @@ def pad_model(layout: HairLayout, hair: HairParams, n_strands: int, n_points: in
         spec_strand=np.concatenate([layout.spec_strand, np.full(pm, -1, dtype=layout.spec_strand.dtype)]),
         left=i(layout.left, -1), right=i(layout.right, -1), levels=i(layout.levels, 0),
         ids=np.concatenate([layout.ids, np.zeros((ps, layout.ids.shape[1]))]),
-        head_center=layout.head_center, head_radius=layout.head_radius, shift_x=layout.shift_x)
+        head_center=layout.head_center, head_radius=layout.head_radius, shift_x=layout.shift_x, body=layout.body)
     dtype = hair.points.dtype
     return padded, HairParams(jnp.asarray(pts, dtype), jnp.asarray(widths, dtype))
 

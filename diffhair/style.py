@@ -21,7 +21,10 @@ import numpy as np
 from .errors import StyleError
 
 FORMAT = "diffhair-style"
-VERSION = 1
+#: The version this diffhair writes, and those it reads: version 2 added the body under the
+#: head (``head.body``); a version 1 file is a style with no body.
+VERSION = 2
+READS = (1, 2)
 
 #: Limits that keep a hostile file from eating memory or time.
 MAX_FILE_BYTES = 128 * 1024 * 1024
@@ -86,6 +89,9 @@ class Style:
     strands: list[Strand]
     head_center: tuple[float, float, float] = (0.0, 0.0, 0.0)
     head_radius: float = 1.0
+    #: Capsules of the neck and shoulders under the head, (ax, ay, az, bx, by, bz, radius)
+    #: each (:mod:`diffhair.body`); empty: the head alone.
+    body: tuple[tuple[float, ...], ...] = ()
     particles: int = 2000  # billboard particles over all strands, shared in proportion to length
     shift_x: float = 0.2  # the width profile's shift (paper 3.1.1)
     specular_ratio: float = 0.4  # specular sample points per particle (the paper: 737 / 1871)
@@ -105,7 +111,9 @@ def style_to_dict(style: Style) -> dict[str, Any]:
         "format": FORMAT,
         "version": VERSION,
         "name": style.name,
-        "head": {"center": _floats(style.head_center), "radius": float(style.head_radius)},
+        "head": {"center": _floats(style.head_center), "radius": float(style.head_radius),
+                 **({"body": [{"a": _floats(c[0:3]), "b": _floats(c[3:6]), "radius": float(c[6])}
+                              for c in style.body]} if len(style.body) else {})},
         "model": {"particles": int(style.particles), "shift_x": float(style.shift_x),
                   "specular_ratio": float(style.specular_ratio), "seed": int(style.seed)},
         # Every float as Python's shortest repr that reads back exactly: save-load is the identity.
@@ -184,8 +192,8 @@ def style_from_dict(d: Any) -> Style:
     if d.get("format") != FORMAT:
         raise StyleError(f"format: expected {FORMAT!r}, got {d.get('format')!r}")
     version = d.get("version")
-    if not isinstance(version, int) or isinstance(version, bool) or version != VERSION:
-        raise StyleError(f"version: this diffhair reads version {VERSION}, got {version!r}")
+    if not isinstance(version, int) or isinstance(version, bool) or version not in READS:
+        raise StyleError(f"version: this diffhair reads versions {', '.join(map(str, READS))}, got {version!r}")
     name = d.get("name", "style")
     if not isinstance(name, str) or len(name) > 200:
         raise StyleError("name: expected a string of at most 200 characters")
@@ -193,6 +201,7 @@ def style_from_dict(d: Any) -> Style:
     head = _obj(_req(d, "head", ""), "head")
     center = _vec(_req(head, "center", "head."), "head.center", 3)
     radius = _num(_req(head, "radius", "head."), "head.radius", 1e-3, MAX_COORD)
+    body = _body(head.get("body", []) if version >= 2 else [], "head.body")
 
     model = _obj(d.get("model", {}), "model")
     particles = _int(model.get("particles", 2000), "model.particles", 2, MAX_PARTICLES)
@@ -242,8 +251,25 @@ def style_from_dict(d: Any) -> Style:
         outline=outline,
         specular=specular,
     )
-    return Style(name=name, strands=strands, head_center=center, head_radius=radius, particles=particles,
+    return Style(name=name, strands=strands, head_center=center, head_radius=radius, body=body, particles=particles,
                  shift_x=shift_x, specular_ratio=spec_ratio, seed=seed, shading=shading)
+
+
+def _body(raw: Any, path: str) -> tuple[tuple[float, ...], ...]:
+    from .body import MAX_CAPSULES
+
+    if not isinstance(raw, list):
+        raise StyleError(f"{path}: expected a list of capsules, got {_kind(raw)}")
+    if len(raw) > MAX_CAPSULES:
+        raise StyleError(f"{path}: at most {MAX_CAPSULES} capsules, got {len(raw)}")
+    out = []
+    for i, c in enumerate(raw):
+        p = f"{path}[{i}]"
+        _obj(c, p)
+        a = _vec(_req(c, "a", p + "."), p + ".a", 3)
+        b = _vec(_req(c, "b", p + "."), p + ".b", 3)
+        out.append((*a, *b, _num(_req(c, "radius", p + "."), p + ".radius", 1e-3, MAX_COORD)))
+    return tuple(out)
 
 
 def _strand(s: Any, path: str) -> Strand:

@@ -205,7 +205,7 @@ def _hostile_styles() -> dict[str, tuple[bytes, str]]:
         "nesting 10000 deep": (b"[" * n + b"]" * n, "nested too deeply"),
         "nesting in a field": (edit(put(["name"], "__deep__")).replace(b'"__deep__"', b"[" * n + b"]" * n),
                                "nested too deeply"),
-        "unknown version": (edit(put(["version"], 99)), "version: this diffhair reads version 1, got 99"),
+        "unknown version": (edit(put(["version"], 99)), "version: this diffhair reads versions 1, 2, got 99"),
         "unknown format": (edit(put(["format"], "blender-hair")), "format: expected"),
         "one point": (edit(lambda e: e["strands"][2].update(points=e["strands"][2]["points"][:1])),
                       "strands[2].points: needs at least 2 points, got 1"),

@@ -44,7 +44,12 @@ _DELETE = object()
 
 CASES = [
     ("format", "style", "format: expected 'diffhair-style'"),
-    ("version", 2, "version: this diffhair reads version 1, got 2"),
+    ("version", 3, "version: this diffhair reads versions 1, 2, got 3"),
+    ("head.body", {"a": [0, 0, 0]}, "head.body: expected a list of capsules, got an object"),
+    ("head.body", [{"a": [0, -2, 0], "b": [0, -3, 0]}], "head.body[0].radius: missing"),
+    ("head.body", [{"a": [0, -2, 0], "b": [0, -3], "radius": 0.3}], "head.body[0].b: expected a list of 3 numbers"),
+    ("head.body", [{"a": [0, -2, 0], "b": [0, -3, 0], "radius": 0}], "head.body[0].radius: expected a number in"),
+    ("head.body", [{"a": [0, -2, 0], "b": [0, -3, 0], "radius": 0.3}] * 7, "head.body: at most 6 capsules, got 7"),
     ("strands.3.points", [[0, 1, 1]], "strands[3].points: needs at least 2 points, got 1"),
     ("strands.0.points.1", [0, "a", 1], "strands[0].points[1][1]: expected a number, got the string 'a'"),
     ("strands.2.width", -1.0, "strands[2].width: expected a number in"),
@@ -104,3 +109,21 @@ def test_schema_lists_the_required_fields():
         del broken["strands"][0][key]
         with pytest.raises(StyleError, match=f"strands\\[0\\].{key}: missing"):
             style_from_dict(broken)
+
+
+def test_a_body_round_trips_and_a_version_1_file_is_a_style_without_one(tmp_path):
+    from diffhair.body import bust
+
+    style = template("long")
+    with_body = style.replace(body=tuple(map(tuple, bust(style.head_center, style.head_radius))))
+    save_style(with_body, tmp_path / "b.json")
+    loaded = load_style(tmp_path / "b.json")
+    assert json.loads((tmp_path / "b.json").read_text())["version"] == 2
+    np.testing.assert_array_equal(np.array(loaded.body), np.array(with_body.body))
+    old = style_to_dict(style)  # what diffhair wrote before the body: version 1, no head.body
+    old["version"] = 1
+    assert "body" not in old["head"]
+    v1 = style_from_dict(old)
+    assert v1.body == () and len(v1.strands) == len(style.strands)
+    save_style(v1, tmp_path / "v1.json")  # written again as the current version, still without a body
+    assert load_style(tmp_path / "v1.json").body == ()
