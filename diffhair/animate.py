@@ -29,7 +29,8 @@ def simulate(style: Style, motion_name: str, frames: int, *, fps: int = FPS, war
         raise DiffhairError(f"--motion: unknown motion {motion_name!r} (choose from {', '.join(MOTIONS)})")
     layout, hair, _ = build(style)
     rest = np.asarray(particles(layout, hair).position)
-    sim = HairSimulation(rest, layout.first, layout.size, layout.t, layout.head_center, float(layout.head_radius))
+    sim = HairSimulation(rest, layout.first, layout.size, layout.t, layout.head_center, float(layout.head_radius),
+                         body=layout.body)
     dt = 1.0 / fps
     for i in range(-frames * WARMUP_LOOPS if warmup else 0, frames):
         pose, wind = motion(motion_name, (i % frames) / frames, float(layout.head_radius))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .body import as_capsules, clearance, push_out_of_capsules
 from .spline import dense_curve
 
 
@@ -144,7 +145,8 @@ class HairSimulation:
     velocity correction of Mueller et al. 2012), bending springs (between every second
     particle), a shape spring towards the styled rest pose that weakens towards the tip (toon
     hair keeps its style), gravity, damping, wind, roots pinned to the moving head, and
-    collision with the head sphere.
+    collision with the head sphere and the body's capsules (the neck and shoulders, which stay
+    where they are while the head moves).
 
     The rest pose is the style's, which already hangs under gravity: only the change of gravity
     in the head's frame (when the head tilts) and the head's own motion move the hair.
@@ -152,7 +154,7 @@ class HairSimulation:
 
     def __init__(self, positions: np.ndarray, first: np.ndarray, size: np.ndarray, t: np.ndarray,
                  center, radius: float, *, damping: float = 4.0, bending: float = 0.3,
-                 shape: float = 0.15, gravity: float = 9.8, margin: float = 0.02):
+                 shape: float = 0.15, gravity: float = 9.8, margin: float = 0.02, body=()):
         first, size = np.asarray(first), np.asarray(size)
         keep = size > 0
         self.first, self.size = first[keep], size[keep]
@@ -175,6 +177,9 @@ class HairSimulation:
         # style itself puts it: the rest pose is collision-free, so standing still is rest.
         rest_clearance = np.linalg.norm(x - self.center, axis=-1)
         self.collide = np.clip(rest_clearance, self.radius, self.radius * (1.0 + margin))[..., None]
+        # The same for the capsules; a particle the style puts inside one may stay that deep.
+        self.body = as_capsules(body)
+        self.body_reach = np.minimum(clearance(x, self.body), self.body[:, 6] * (1.0 + margin))
         self.x, self.v = x, np.zeros_like(x)
         self.pose = HeadPose()
 
@@ -211,6 +216,8 @@ class HairSimulation:
         dist = np.linalg.norm(rel, axis=-1, keepdims=True)
         inside = dist < self.collide[:, 1:]
         x[:, 1:] = np.where(inside, c + rel / np.maximum(dist, 1e-12) * self.collide[:, 1:], x[:, 1:])
+        if len(self.body):
+            x[:, 1:] = push_out_of_capsules(x[:, 1:], self.body, self.body_reach[:, 1:])
         before = x.copy()
         x = keep_lengths(x, self.rest)
         # Follow-the-leader moves each particle, not its leader: give that correction back to

@@ -30,10 +30,10 @@ def _project_discs(camera: Camera, position, width):
 
 
 def head_hits(layout: HairLayout, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
-    """Camera depth of the head sphere at every pixel (inf off the head) and its unit normal:
-    the renderer's body maps, hard-edged."""
+    """Camera depth of the body (the head sphere, and the neck and shoulders where the model has
+    them) at every pixel (inf off it) and its unit normal: the renderer's body maps, hard-edged."""
     cov, depth, normal = (np.asarray(a, np.float64)
-                          for a in _body_maps(camera, layout.head_center, layout.head_radius, 1e-3))
+                          for a in _body_maps(camera, layout.head_center, layout.head_radius, 1e-3, layout.body))
     return np.where(cov > 0.5, depth, np.inf), normal
 
 

@@ -84,7 +84,36 @@ def test_layers_are_well_formed_and_passes_toggle(ctx):
     gl.release()
 
 
-@pytest.mark.parametrize("name", ["long", "spiky"])
+def _with_bust(style):
+    from diffhair.body import bust
+
+    return style.replace(body=tuple(map(tuple, bust(style.head_center, style.head_radius))))
+
+
+def test_gl_casts_the_neck_and_shoulders_as_the_jax_renderer_does(ctx):
+    """A style with a body: the same body, the same hair in front of it and hidden behind it."""
+    style = _with_bust(template("long"))
+    layout, hair, shading = build(style)
+    size = 128
+    camera = head_camera(size, size, head_center=style.head_center, head_radius=style.head_radius, pitch_deg=-10)
+    want = Renderer(layout, size, size)(hair, shading, camera, Sharpness.hard())
+    gl = GLRenderer(layout, size, size, ctx=ctx)
+    got = gl.render(hair, shading, camera)
+    gl.release()
+    bare = GLRenderer(build(template("long"))[0], size, size, ctx=ctx)
+    no_body = bare.render(hair, shading, camera)
+    bare.release()
+    body_gl, body_jax = got.composite[..., 3] > 0.5, np.asarray(want.composite)[..., 3] > 0.5
+    assert iou(body_gl, body_jax) >= 0.99
+    assert body_jax[-10:].mean() > 0.8  # the shoulders fill the bottom of the view
+    hair_gl, hair_jax = got.coverage > 0.5, np.asarray(want.coverage) > 0.5
+    assert iou(hair_gl, hair_jax) >= 0.97
+    assert chamfer(got.outline > 0.5, np.asarray(want.outline) > 0.5) <= 1.0
+    hidden = (no_body.coverage > 0.5) & ~hair_gl  # behind the neck and shoulders
+    assert hidden.sum() > 30 and not (hair_gl & ~(no_body.coverage > 0.5)).any()
+
+
+@pytest.mark.parametrize("name", ["long", "spiky", "long with a bust"])
 def test_fast_paths_draw_exactly_what_the_slow_paths_draw(ctx, name):
     """Skipping the body test where the head cannot hide a particle (and particles it hides
     wholly), the content rectangle, nearest-first drawing behind a depth test and runs of
@@ -92,7 +121,7 @@ def test_fast_paths_draw_exactly_what_the_slow_paths_draw(ctx, name):
     image: the same pixels, bit for bit."""
     from diffhair.gl import renderer as gl_renderer
 
-    style = template(name)
+    style = _with_bust(template("long")) if name == "long with a bust" else template(name)
     layout, hair, shading = build(style)
     fast, slow = GLRenderer(layout, 160, 120, ctx=ctx), GLRenderer(layout, 160, 120, ctx=ctx)
     slow.cull, slow.run = False, 1

@@ -12,7 +12,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..camera import Camera
-from ..constants import NEAR
+from ..body import as_capsules
+from ..constants import FAR, MAX_CAPSULES, NEAR
 from ..model import HairLayout, Particles, ShadingParams
 from ..render.highlight import link_groups, specular_groups, strip_segments
 from ..render.pipeline import Sharpness
@@ -41,23 +42,27 @@ def _frame_inputs(layout: HairLayout, parts: Particles, shading: ShadingParams, 
 
 
 def content_rect(camera: Camera, positions: np.ndarray, widths: np.ndarray, head_center, head_radius: float,
-                 margin: float = 2.0) -> tuple[int, int, int, int]:
-    """The pixel box (x0, y0, x1, y1; image rows down) that holds every billboard and the head's
-    outline, grown by the Sobel kernel's reach; the whole image when something is behind the eye.
-    The head is bounded by its bounding cube's corners: all in front of the eye, the convex hull
-    of their projections holds the sphere's."""
+                 margin: float = 2.0, body=()) -> tuple[int, int, int, int]:
+    """The pixel box (x0, y0, x1, y1; image rows down) that holds every billboard and the body's
+    outline (the head, and the capsules of ``body``), grown by the Sobel kernel's reach; the whole
+    image when something is behind the eye. A sphere is bounded by its bounding cube's corners:
+    all in front of the eye, the convex hull of their projections holds the sphere's (a capsule:
+    the cubes of its end spheres)."""
     rot, eye = np.asarray(camera.rotation, np.float64), np.asarray(camera.eye, np.float64)
     focal, principal = np.asarray(camera.focal, np.float64), np.asarray(camera.principal, np.float64)
-    cube = np.asarray(head_center, np.float64) + head_radius * np.array(
-        [[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], np.float64)
+    corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], np.float64)
+    spheres = [(np.asarray(head_center, np.float64), head_radius)]
+    spheres += [(c[k:k + 3], c[6]) for c in as_capsules(body) for k in (0, 3)]
+    cube = np.concatenate([c + r * corners for c, r in spheres])
     points = np.concatenate([np.asarray(positions, np.float64), cube]) - eye
     pc = points @ rot.T
     z = pc[:, 2]
     if np.any(z <= NEAR):
         return 0, 0, camera.width, camera.height
     uv = pc[:, :2] / z[:, None] * focal + principal
-    reach = np.concatenate([0.5 * np.asarray(widths, np.float64) * np.sqrt(focal[0] * focal[1]) / z[:-8] + 0.5,
-                            np.zeros(8)]) + AA_PX + margin
+    n = len(positions)
+    reach = np.concatenate([0.5 * np.asarray(widths, np.float64) * np.sqrt(focal[0] * focal[1]) / z[:n] + 0.5,
+                            np.zeros(len(cube))]) + AA_PX + margin
     lo = np.floor((uv - reach[:, None]).min(axis=0))
     hi = np.ceil((uv + reach[:, None]).max(axis=0))
     x0, y0 = np.clip(lo, 0, [camera.width, camera.height]).astype(int)
@@ -79,6 +84,20 @@ def head_footprint(camera: Camera, head_center, head_radius: float) -> tuple[flo
     uv = hc[:2] / hc[2] * focal + principal
     reach = focal.max() * head_radius / near * (1.0 + np.hypot(*hc[:2]) / hc[2]) + AA_PX + 1.0
     return float(uv[0]), float(uv[1]), float(reach)
+
+
+def body_uniforms(camera: Camera, body) -> dict:
+    """head.glsl's capsules (padded to MAX_CAPSULES) and the camera depth nearer than which
+    nothing of them is (``FAR`` without any): a splat nearer than the body's nearest point is
+    never behind it."""
+    caps = as_capsules(body)
+    padded = np.zeros((MAX_CAPSULES, 7))
+    padded[:len(caps)] = caps
+    rot, eye = np.asarray(camera.rotation, np.float64), np.asarray(camera.eye, np.float64)
+    ends = (np.concatenate([caps[:, 0:3], caps[:, 3:6]]) - eye) @ rot[2]
+    near = float((ends - np.tile(caps[:, 6], 2)).min()) if len(caps) else FAR
+    return {"body_count": len(caps), "capsule_a": [tuple(c[[0, 1, 2, 6]]) for c in padded],
+            "capsule_b": [tuple(c[3:6]) for c in padded], "body_near": near}
 
 
 def splat_runs(starts: np.ndarray, ends: np.ndarray, longest: int):

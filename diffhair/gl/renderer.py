@@ -40,7 +40,8 @@ from ..order import draw_order
 from ..constants import COVERAGE_CUT, ID_STEP, STRIP_DEPTH_TOLERANCE, max_groups
 from ..render.pipeline import Layers
 from .context import shader_source, shared_context
-from .frame import AA_PX, OUTLINE_SOFTNESS, RUN, _RUN_FLOATS, _frame_inputs, content_rect, head_footprint, splat_runs
+from .frame import (AA_PX, OUTLINE_SOFTNESS, RUN, _RUN_FLOATS, _frame_inputs, body_uniforms, content_rect,
+                    head_footprint, splat_runs)
 from .textures import RAMP_TEXELS, ramp_texture_data
 
 #: The ring round the reference and edge targets (reference_buffer.glsl's PAD).
@@ -163,7 +164,7 @@ class GLRenderer:
         # JAX computes the highlight strips on its own threads while the host does the rest.
         segments, dropped = _frame_inputs(layout, parts, shading, self.max_groups, camera)
         pos, widths, normals = self._host_arrays(parts)
-        self._rect = content_rect(camera, pos, widths, center, float(layout.head_radius))
+        self._rect = content_rect(camera, pos, widths, center, float(layout.head_radius), body=layout.body)
         frame = self._frame_uniforms(camera, shading, center)
         host = time.perf_counter() - start
         self._draw_body(frame)
@@ -239,8 +240,11 @@ class GLRenderer:
         # The body, reference and edge passes draw into the padded targets: the image moved by PAD.
         padded = {**cam, "principal": tuple(principal + PAD), "viewport": (self.width + 2 * PAD, self.height + 2 * PAD)}
         u, v, reach = head_footprint(camera, center, float(self.layout.head_radius))
+        body = body_uniforms(camera, self.layout.body)
+        if body["body_count"]:  # the neck and shoulders reach past the head's footprint
+            reach = 1e30
         head = {"head_center": tuple(center), "head_radius": float(self.layout.head_radius),
-                "head_px": (u + PAD, v + PAD, reach), "body_shown": self.enabled["body"]}
+                "head_px": (u + PAD, v + PAD, reach), "body_shown": self.enabled["body"], **body}
         return {"cam": cam, "padded": padded, "head": head, "light": tuple(np.asarray(shading.light_direction, np.float64))}
 
     def _draw_body(self, frame: dict) -> None:

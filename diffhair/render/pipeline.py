@@ -140,8 +140,9 @@ def render_layers(layout: HairLayout, config: RenderConfig, hair: HairParams, sh
     parts = particles(layout, hair)
     dtype = parts.position.dtype
 
-    # Body (head sphere): coverage, depth and cel tone per pixel.
-    body_cov, body_depth, body_normal = Body.maps(camera, layout.head_center, layout.head_radius, sharp.aa_px)
+    # Body (head sphere, neck and shoulders): coverage, depth and cel tone per pixel.
+    body_cov, body_depth, body_normal = Body.maps(camera, layout.head_center, layout.head_radius, sharp.aa_px,
+                                                  layout.body)
     skin = toon_ramp(body_normal @ shading.light_direction, shading.skin_thresholds, shading.skin_colors, sharp.ramp)
 
     # Passes 1 and 2 share one composite: reference identities, N.L (deferred diffuse), depth.

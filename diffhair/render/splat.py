@@ -130,10 +130,12 @@ capsule_alpha.vjp = _capsule_vjp  # type: ignore[attr-defined]
 
 
 class Body:
-    """Per-pixel maps of the head sphere: soft coverage, camera depth and the unit normal."""
+    """Per-pixel maps of the body: the head sphere and, where the style has one, the capsules of
+    its neck and shoulders (:mod:`diffhair.body`). Soft coverage, camera depth and the unit
+    normal of the nearest surface each pixel sees."""
 
     @staticmethod
-    def maps(camera: Camera, center, radius, aa_px):
+    def maps(camera: Camera, center, radius, aa_px, capsules=None):
         rays = camera.pixel_rays()  # (h, w, 3)
         c = jnp.asarray(center, rays.dtype)
         oc = camera.eye - c
@@ -146,4 +148,56 @@ class Body:
         scale = camera.pixel_scale(depth)
         coverage = smoothstep01((radius - closest) * scale / aa_px + 0.5)
         normal = (point - c) / radius
-        return coverage, depth, normal
+        if capsules is None or len(capsules) == 0:
+            return coverage, depth, normal
+        maps = [(coverage, depth, normal)] + [_capsule_maps(camera, rays, cap, aa_px)
+                                              for cap in jnp.asarray(capsules, rays.dtype)]
+        cov = jnp.stack([m[0] for m in maps])
+        dep = jnp.stack([m[1] for m in maps])
+        # The nearest surface a pixel mostly sees; where none covers half of it, the nearest.
+        front = jnp.argmin(dep + jnp.where(cov >= 0.5, 0.0, FAR), axis=0)
+        pick = lambda a: jnp.take_along_axis(a, front[None], axis=0)[0]  # noqa: E731
+        normals = jnp.stack([m[2] for m in maps])
+        return (jnp.max(cov, axis=0), pick(dep),
+                jnp.stack([pick(normals[..., i]) for i in range(3)], axis=-1))
+
+
+def _dot(rays, v):
+    """``rays @ v`` written out (XLA on the CPU reduces a minor axis of 3 slowly)."""
+    return rays[..., 0] * v[0] + rays[..., 1] * v[1] + rays[..., 2] * v[2]
+
+
+def _capsule_maps(camera: Camera, rays, cap, aa_px):
+    """One capsule (ends a, b, radius) through every pixel: the exact first hit (the cylinder,
+    then the end spheres; diffhair.body.cast is the plain reference), and off it the ray's
+    closest approach to the axis, which gives the anti-aliased coverage as for the sphere."""
+    a, bb, r = cap[0:3], cap[3:6], cap[6]
+    ab = bb - a
+    oa = camera.eye - a
+    ab2, baoa, oaoa = jnp.sum(ab * ab), jnp.sum(ab * oa), jnp.sum(oa * oa)
+    bard, rdoa = _dot(rays, ab), _dot(rays, oa)
+    # Closest approach: the axis point a + s ab nearest the ray's line.
+    qa = ab2 - bard * bard
+    s = jnp.clip((baoa - rdoa * bard) / jnp.maximum(qa, 1e-12), 0.0, 1.0)
+    along = s * bard - rdoa  # the ray parameter of that point's foot
+    miss = jnp.maximum(s * s * ab2 - 2.0 * s * baoa + oaoa - along * along, 0.0)
+    closest = jnp.sqrt(miss + 1e-12)
+    # The exact hit: the cylinder's side between the ends, else the nearer end sphere.
+    qb = ab2 * rdoa - baoa * bard
+    h = qb * qb - qa * (ab2 * oaoa - baoa * baoa - r * r * ab2)
+    t_side = (-qb - jnp.sqrt(jnp.maximum(h, 0.0))) / jnp.maximum(qa, 1e-12)
+    y = baoa + t_side * bard
+    hit = jnp.where((h >= 0.0) & (qa > 1e-12) & (y > 0.0) & (y < ab2) & (t_side > 0.0), t_side, FAR)
+    for end in (a, bb):
+        oe = camera.eye - end
+        pb = _dot(rays, oe)
+        ph = pb * pb - (jnp.sum(oe * oe) - r * r)
+        t_end = -pb - jnp.sqrt(jnp.maximum(ph, 0.0))
+        hit = jnp.minimum(hit, jnp.where((ph >= 0.0) & (t_end > 0.0), t_end, FAR))
+    t = jnp.where(hit < FAR, hit, along)
+    depth = t * _dot(rays, camera.rotation[2])
+    coverage = smoothstep01((r - closest) * camera.pixel_scale(depth) / aa_px + 0.5)
+    point = camera.eye + t[..., None] * rays
+    rel = point - a
+    sp = jnp.clip(_dot(rel, ab) / ab2, 0.0, 1.0)
+    return coverage, depth, (rel - sp[..., None] * ab) / r

@@ -11,6 +11,7 @@ uniform vec3 head_center;
 uniform float head_radius;
 uniform bool body_shown;
 uniform vec3 head_px;  // the head's footprint: projected centre and reach, pixels
+uniform float body_near;  // the camera depth of the neck and shoulders' nearest point (FAR: none)
 uniform bool cull;  // false: test every fragment against the body (the slow reference)
 in vec2 corner;         // per vertex: (-1, -1) .. (1, 1)
 in vec4 point0;         // per instance: the run's particles along the strand (position and
@@ -43,7 +44,7 @@ void main() {
     int rev = int(run.z);
     v_count = count;
     vec3 hc = to_camera(head_center);
-    float near = hc.z - head_radius;
+    float near = min(hc.z - head_radius, body_near);
     // The box's axis: from the run's first point to its last on screen.
     vec3 first = to_camera(points[0].xyz), last = to_camera(points[count].xyz);
     vec2 chord = project(last, 0.0).xy - project(first, 0.0).xy;
@@ -66,7 +67,7 @@ void main() {
         v_depth[j] = pa.z;
         v_id[j] = pack_strand(run.x, fades[j]);
         float r = max(a.z, b.z) + FOOTPRINT_SLACK_PX;
-        // The head is in front of nothing nearer than its nearest point, nor outside its footprint.
+        // The body is in front of nothing nearer than its nearest point, nor outside its footprint.
         float off = min(length(a.xy - head_px.xy), length(b.xy - head_px.xy));
         float far_off = max(length(a.xy - head_px.xy), length(b.xy - head_px.xy));
         bool behind = !cull || (body_shown && pa.z > near && off < head_px.z + 1.5 * r + 1.0);
