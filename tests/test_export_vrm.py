@@ -284,3 +284,52 @@ def test_the_highlight_strips_are_baked_into_the_hair_s_emissive_texture(tmp_pat
     uv = meshes["hair"]["TEXCOORD_0"]
     strand_of_vertex = np.floor(uv[:, 1] * layout.n_strands).astype(int)
     np.testing.assert_array_equal(strand_of_vertex, np.repeat(np.asarray(layout.strand), 2))
+
+
+def test_a_body_is_exported_as_capsules_and_the_springs_collide_with_it(tmp_path):
+    """A style with a neck and shoulders: a body mesh on their surfaces (in metres, the head's
+    radius 9 cm), capsule colliders in VRM 1.0 and a .glb, spheres within them in VRM 0.x, and
+    the validator accepts all three."""
+    from diffhair.body import bust, clearance
+
+    style = template("long")
+    caps = bust(style.head_center, style.head_radius)
+    path = tmp_path / "bust.json"
+    save_style(style.replace(body=tuple(map(tuple, caps))), path)
+    validate = validator()
+    files = {}
+    for out, extra in (("bust.glb", ()), ("bust.vrm", ()), ("bust0.vrm", ("--vrm", "0"))):
+        assert main(["export", str(path), "--out", str(tmp_path / out), *extra]) == 0
+        issues = validate(tmp_path / out)
+        assert issues["numErrors"] == 0, (out, issues["messages"][:5])
+        files[out] = _glb_arrays(tmp_path / out)
+    scale = 0.09 / style.head_radius
+    for out in ("bust.glb", "bust.vrm"):
+        doc, meshes = files[out]
+        world, _ = _world(doc)
+        head_centre = world[doc["extensions"]["VRMC_springBone"]["colliders"][0]["node"]] + \
+            doc["extensions"]["VRMC_springBone"]["colliders"][0]["shape"]["sphere"]["offset"]
+        metres = np.concatenate([(caps[:, 0:3] - style.head_center) * scale + head_centre,
+                                 (caps[:, 3:6] - style.head_center) * scale + head_centre, caps[:, 6:7] * scale], axis=1)
+        on = clearance(meshes["body"]["POSITION"].astype(np.float64), metres) - metres[:, 6]
+        assert np.abs(on).min(axis=1).max() < 1e-6  # every vertex on a capsule's surface
+        springs = doc["extensions"]["VRMC_springBone"]
+        body = [c for c in springs["colliders"] if "capsule" in c["shape"]]
+        assert len(body) == len(caps) and all(s["colliderGroups"] == [0, 1] for s in springs["springs"])
+        for c, want in zip(body, metres):
+            at = world[c["node"]]
+            np.testing.assert_allclose([*(at + c["shape"]["capsule"]["offset"]), *(at + c["shape"]["capsule"]["tail"]),
+                                        c["shape"]["capsule"]["radius"]], want, atol=1e-6)
+    doc, _ = files["bust0.vrm"]
+    head, body = doc["extensions"]["VRM"]["secondaryAnimation"]["colliderGroups"]
+    assert doc["extensions"]["VRM"]["secondaryAnimation"]["boneGroups"][0]["colliderGroups"] == [0, 1]
+    # Offsets in Unity's frame (z negated) of an avatar turned to face -Z: back to VRM 1.0's.
+    centres = np.array([[-s["offset"]["x"], s["offset"]["y"], s["offset"]["z"]] for s in body["colliders"]])
+    radii = np.array([s["radius"] for s in body["colliders"]])
+    on_axis = clearance(centres, metres)  # metres: the VRM 1.0 file's capsules
+    owner = np.argmin(on_axis, axis=1)
+    assert on_axis.min(axis=1).max() < 1e-6 and np.allclose(radii, metres[owner, 6])
+    for k, c in enumerate(metres):  # spheres at most a radius apart, from one end to the other
+        along = np.sort((centres[owner == k] - c[0:3]) @ (c[3:6] - c[0:3])) / np.sum((c[3:6] - c[0:3]) ** 2)
+        assert along[0] < 1e-6 and along[-1] > 1 - 1e-6
+        assert np.diff(along).max() * np.linalg.norm(c[3:6] - c[0:3]) <= c[6] + 1e-9

@@ -4,7 +4,8 @@ Each strand becomes a ribbon through its particles lying in the strand's T-R pla
 vertices per particle, half its billboard width either side along R = T x H), so its face
 normal is the particle's N; attributes POSITION, NORMAL, TANGENT (along the strand towards the
 tip, w the handedness of the (t, u) texture frame), TEXCOORD_0 = (t along, u across) and COLOR_0
-(the hair tone under the style's light). The head is a UV sphere in the first skin tone. The
+(the hair tone under the style's light). The head is a UV sphere in the first skin tone, and
+the body under it (the neck and shoulders, where the style has them) capsules in the same. The
 shading parameters travel in the scene's ``extras`` (the style file's ``shading`` object), and
 the whole style file under ``extras.diffhair_style``.
 
@@ -84,6 +85,41 @@ def head_sphere(center, radius: float, color, rings: int = 24, segments: int = 4
                           np.ones((len(normal), 1))], axis=1)
     return {"POSITION": np.asarray(center) + radius * normal, "NORMAL": normal, "COLOR_0": col,
             "indices": tris.reshape(-1)}
+
+
+def capsule_mesh(body: np.ndarray, color, rings: int = 12, segments: int = 32) -> dict[str, np.ndarray]:
+    """The capsules ``(k, 7)`` as one mesh: each a UV sphere of its radius cut at the equator,
+    the half towards ``b`` moved to ``b`` and the other to ``a``, the ring between them twice
+    (the cylinder)."""
+    pos, nrm, tris = [], [], []
+    half = np.linspace(0.0, 0.5 * np.pi, rings // 2 + 1)
+    theta = np.concatenate([half, half + 0.5 * np.pi])  # the equator twice
+    phi = np.linspace(0.0, 2.0 * np.pi, segments + 1)
+    th, ph = np.meshgrid(theta, phi, indexing="ij")
+    idx = np.arange(th.size).reshape(th.shape)
+    a_, b_, c_, d_ = idx[:-1, :-1], idx[1:, :-1], idx[:-1, 1:], idx[1:, 1:]
+    quads = np.stack([a_, b_, c_, c_, b_, d_], axis=-1).reshape(-1, 3)
+    toward_b = (np.arange(len(theta)) < len(half))[:, None]
+    for cap in np.asarray(body, np.float64).reshape(-1, 7):
+        a, b, r = cap[0:3], cap[3:6], cap[6]
+        axis = b - a
+        u = axis / max(np.linalg.norm(axis), 1e-12) if np.linalg.norm(axis) > 1e-12 else np.array([0.0, 1.0, 0.0])
+        v = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
+        v /= np.linalg.norm(v)
+        w = np.cross(u, v)
+        n = (np.cos(th)[..., None] * u + np.sin(th)[..., None] * (np.cos(ph)[..., None] * v + np.sin(ph)[..., None] * w))
+        at = np.where(toward_b[..., None], b, a)
+        p = (at + r * n).reshape(-1, 3)
+        t = p[quads]
+        keep = np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1) > 1e-12 * r * r  # no pole slivers
+        tris.append(quads[keep] + sum(len(q) for q in pos))
+        pos.append(p)
+        nrm.append(n.reshape(-1, 3))
+    normal = np.concatenate(nrm)
+    col = np.concatenate([np.broadcast_to(np.asarray(color, np.float64), (len(normal), 3)),
+                          np.ones((len(normal), 1))], axis=1)
+    return {"POSITION": np.concatenate(pos), "NORMAL": normal, "COLOR_0": col,
+            "indices": np.concatenate(tris).reshape(-1)}
 
 
 class _Buffer:
@@ -248,14 +284,30 @@ class Skinned:
         self.skin_lit = srgb_to_linear(lit_and_shade(shading.skin_thresholds, shading.skin_colors)[0])
         sphere["COLOR_0"][:, :3] = np.clip(srgb_to_linear(sphere["COLOR_0"][:, :3]) / np.maximum(self.skin_lit, 1e-6),
                                            0.0, 1.0)
-        self.meshes.append({"name": "head", "primitives": [_primitive(self.buf, sphere, self._material("skin"))]})
+        skin = self._material("skin")
+        self.meshes.append({"name": "head", "primitives": [_primitive(self.buf, sphere, skin)]})
         self.hair_node = self._node("hair", None, mesh=0, skin=0)
         self.head_centre = frame.point(style.head_center) - head_at  # in the head bone's frame
         head_mesh = self._node("head_mesh", self.head_centre, mesh=1)
         self.nodes[self.head_node].setdefault("children", []).append(head_mesh)
         self.roots = [i for i, b in zip(self.bone_nodes, skeleton) if b.parent < 0] + [self.hair_node]
-        self.n_vertices = len(ribbons["POSITION"]) + len(sphere["POSITION"])
-        self.n_triangles = (len(ribbons["indices"]) + len(sphere["indices"])) // 3
+        solids = [sphere]
+        #: The body's capsules in the file's frame (metres), and the node that holds them: the
+        #: neck and shoulders stay put while the head and its hair move, so it is a root.
+        self.body = np.zeros((0, 7))
+        self.body_node = None
+        if len(style.body):
+            caps = np.asarray(style.body, np.float64)
+            self.body = np.concatenate([frame.point(caps[:, 0:3]), frame.point(caps[:, 3:6]),
+                                        caps[:, 6:7] * frame.scale], axis=1)
+            solid = capsule_mesh(self.body, style.shading.skin_tones.colors[0])
+            solid["COLOR_0"][:, :3] = sphere["COLOR_0"][:1, :3]  # the head's skin tone
+            self.meshes.append({"name": "body", "primitives": [_primitive(self.buf, solid, skin)]})
+            self.body_node = self._node("body", None, mesh=len(self.meshes) - 1)
+            self.roots.append(self.body_node)
+            solids.append(solid)
+        self.n_vertices = len(ribbons["POSITION"]) + sum(len(s["POSITION"]) for s in solids)
+        self.n_triangles = (len(ribbons["indices"]) + sum(len(s["indices"]) for s in solids)) // 3
 
     def _node(self, name: str, translation, **kw) -> int:
         node = {"name": name, **kw}

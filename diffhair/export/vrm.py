@@ -82,17 +82,20 @@ def _mtoon_1(model: Skinned, part: str = "hair") -> dict:
 
 def _springs_1(model: Skinned) -> dict:
     rig, frame = model.rig, model.frame
+    colliders = [{"node": model.head_node, "shape": {"sphere": {
+        "offset": [*map(float, model.head_centre)], "radius": float(rig.head_radius * frame.scale)}}}]
+    groups = [{"name": "head", "colliders": [0]}]
+    if model.body_node is not None:  # VRM 1.0 has capsule colliders: the body's, as they are
+        colliders += [{"node": model.body_node, "shape": {"capsule": {
+            "offset": [*map(float, c[0:3])], "tail": [*map(float, c[3:6])], "radius": float(c[6])}}} for c in model.body]
+        groups.append({"name": "body", "colliders": list(range(1, len(colliders)))})
     springs = []
     for c, chain in enumerate(rig.chains):
-        springs.append({"name": f"hair {c}", "colliderGroups": [0], "joints": [
+        springs.append({"name": f"hair {c}", "colliderGroups": list(range(len(groups))), "joints": [
             {"node": int(model.joint_nodes[j]), "hitRadius": float(rig.hit_radius[j] * frame.scale),
              "stiffness": float(rig.stiffness[j]), "gravityPower": rig.gravity_power, "gravityDir": [0.0, -1.0, 0.0],
              "dragForce": rig.drag} for j in chain]})
-    return {"specVersion": "1.0",
-            "colliders": [{"node": model.head_node, "shape": {"sphere": {
-                "offset": [*map(float, model.head_centre)], "radius": float(rig.head_radius * frame.scale)}}}],
-            "colliderGroups": [{"name": "head", "colliders": [0]}],
-            "springs": springs}
+    return {"specVersion": "1.0", "colliders": colliders, "colliderGroups": groups, "springs": springs}
 
 
 def add_hair_extensions(model: Skinned, extensions: dict, used: list[str]) -> tuple[dict, list[str]]:
@@ -125,6 +128,23 @@ def _vec(v, unity: bool = False) -> dict:
     return {"x": float(v[0]), "y": float(v[1]), "z": float(-v[2] if unity else v[2])}
 
 
+def _collider_groups_0(model: Skinned) -> list[dict]:
+    """VRM 0.x's colliders are spheres: the head's, and each body capsule as spheres of its
+    radius along its axis, at most a radius apart (their union stays within the capsule and
+    leaves dips shallower than 14 % of the radius between them)."""
+    rig, frame = model.rig, model.frame
+    groups = [{"node": model.head_node, "colliders": [{"offset": _vec(model.head_centre, unity=True),
+                                                        "radius": float(rig.head_radius * frame.scale)}]}]
+    if model.body_node is not None:
+        spheres = []
+        for c in model.body:
+            a, b, r = c[0:3], c[3:6], float(c[6])
+            n = int(np.ceil(np.linalg.norm(b - a) / r)) + 1
+            spheres += [{"offset": _vec(a + (b - a) * s, unity=True), "radius": r} for s in np.linspace(0.0, 1.0, n)]
+        groups.append({"node": model.body_node, "colliders": spheres})
+    return groups
+
+
 def _vrm_0(model: Skinned, skeleton: list[Bone]) -> dict:
     rig, frame = model.rig, model.frame
     lit, shade, shift = _tones(model)
@@ -133,7 +153,8 @@ def _vrm_0(model: Skinned, skeleton: list[Bone]) -> dict:
     group = {"comment": "hair", "stiffiness": float(rig.stiffness.mean()), "gravityPower": rig.gravity_power,
              "gravityDir": _vec((0.0, -1.0, 0.0)), "dragForce": rig.drag, "center": -1,
              "hitRadius": float(rig.hit_radius.mean() * frame.scale),
-             "bones": [int(model.joint_nodes[chain[0]]) for chain in rig.chains], "colliderGroups": [0]}
+             "bones": [int(model.joint_nodes[chain[0]]) for chain in rig.chains],
+             "colliderGroups": [0, 1] if model.body_node is not None else [0]}
     ink = [*map(float, model.shading.outline_color), 1.0]
     hair_material = {
         "name": "hair", "shader": "VRM/MToon", "renderQueue": 2000,
@@ -168,9 +189,7 @@ def _vrm_0(model: Skinned, skeleton: list[Bone]) -> dict:
         "firstPerson": {"firstPersonBone": model.head_node, "firstPersonBoneOffset": _vec((0.0, 0.06, 0.0), unity=True),
                         "meshAnnotations": [], "lookAtTypeName": "Bone"},
         "blendShapeMaster": {"blendShapeGroups": []},
-        "secondaryAnimation": {"boneGroups": [group], "colliderGroups": [
-            {"node": model.head_node, "colliders": [{"offset": _vec(model.head_centre, unity=True),
-                                                      "radius": float(rig.head_radius * frame.scale)}]}]},
+        "secondaryAnimation": {"boneGroups": [group], "colliderGroups": _collider_groups_0(model)},
         "materialProperties": [by_name[m["name"]] for m in model.materials]}
 
 
