@@ -46,6 +46,7 @@ class BatchOptions:
     size: int = 256
     seed: int = 0
     head: str = "face"
+    body: str = "none"
 
 
 @dataclass(frozen=True)
@@ -94,7 +95,7 @@ def fit_options(job: Job, defaults: BatchOptions) -> FitOptions:
         raise DiffhairError(f"hair_mask {job.hair_mask}: no such file")
     options = FitOptions(mode=job.mode or defaults.mode, head_box=head_box, template=job.template or defaults.template,
                          steps=defaults.steps, size=defaults.size, seed=seed, hair_mask=job.hair_mask,
-                         head=defaults.head)
+                         head=defaults.head, body=defaults.body)
     try:
         options.check()
     except DiffhairError as e:  # a row's value, not the command line's option
@@ -207,7 +208,7 @@ def fit_many(jobs: list[Job] | str | Path, out: str | Path, options: BatchOption
     if not 0 <= gpus_per_worker <= 64:
         raise DiffhairError(f"--gpus-per-worker {gpus_per_worker}: expected 0 to 64")
     FitOptions(mode=options.mode, template=options.template, steps=options.steps, size=options.size,
-               seed=options.seed, head=options.head).check()  # the defaults: once, for the whole batch
+               seed=options.seed, head=options.head, body=options.body).check()  # the defaults: once, for the whole batch
     out = Path(out)
     _make_out(out)
     settled, tasks = plan(jobs, out, options)

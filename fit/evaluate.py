@@ -26,7 +26,7 @@ from diffhair.templates import TEMPLATES
 
 from . import report
 from .drawings import generate, save
-from .head import HEADS
+from .head import BODIES, HEADS
 from .metrics import chamfer, iou, silhouette_chamfer
 from .run import FitOptions, fit
 from .source import save_mask
@@ -45,6 +45,7 @@ class EvalOptions:
     steps: int = 150
     size: int = 256  # the fits' working resolution
     head: str = "face"  # fit --head
+    body: str = "none"  # fit --body
     template: str = "auto"  # fit --template
     grow: bool = True  # fit --no-grow turns it off
 
@@ -59,6 +60,8 @@ class EvalOptions:
             raise DiffhairError(f"--given {self.given}: expected one of {', '.join(GIVEN)}")
         if self.head not in HEADS:
             raise DiffhairError(f"--head {self.head}: expected one of {', '.join(HEADS)}")
+        if self.body not in BODIES:
+            raise DiffhairError(f"--body {self.body}: expected one of {', '.join(BODIES)}")
         if self.template != "auto" and self.template not in TEMPLATES:
             raise DiffhairError(f"--template {self.template}: expected auto or one of {', '.join(TEMPLATES)}")
 
@@ -74,7 +77,7 @@ def evaluate_one(seed: int, out: Path, options: EvalOptions) -> dict:
         save_mask(mask, d.hair, d.hair.shape[::-1])
     fit_options = FitOptions(mode=options.kind, head_box=d.face_box if options.given == "truth" else None,
                              hair_mask=str(mask) if mask else None, steps=options.steps, size=options.size,
-                             head=options.head, template=options.template, grow=options.grow)
+                             head=options.head, body=options.body, template=options.template, grow=options.grow)
     row = {"seed": seed, "kind": options.kind, "given": options.given, "traits": d.traits}
     t = time.perf_counter()
     try:

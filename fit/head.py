@@ -12,6 +12,11 @@ from __future__ import annotations
 
 import numpy as np
 
+#: What stands under the fit's head: ``none``, the head alone; ``bust``, an anime neck and
+#: shoulders (diffhair.body.bust) under the chin, so hair drawn cut off by the clothes can hang
+#: behind them instead of being trimmed to the drawn edge.
+BODIES = ("none", "bust")
+
 #: How a fit places the head sphere: ``face``, its image is the face box (upright); ``cranium``,
 #: the anime skull fitted here, turned by the face's tilt.
 HEADS = ("face", "cranium")
@@ -24,6 +29,20 @@ SHELL = 0.2
 QUANTILE = 0.2
 #: Rays from straight up to this many degrees either side.
 FAN_DEG = 75.0
+
+
+def fitted_body(style, target, body: str) -> tuple[tuple[float, ...], ...]:
+    """The capsules under ``style``'s head for the fit of ``target`` (see :data:`BODIES`): the
+    bust's proportions are in face widths, and the head sphere's image is the cranium box, so
+    the face is the face box's share of the sphere's width."""
+    if body == "none":
+        return ()
+    from diffhair.body import bust
+
+    face_w = target.head_box[2] - target.head_box[0]
+    sphere_w = target.cranium_box[2] - target.cranium_box[0]
+    width = 2.0 * float(style.head_radius) * face_w / max(sphere_w, 1e-9)
+    return tuple(map(tuple, bust(style.head_center, float(style.head_radius), width)))
 
 
 def cranium_box(face_box, hair: np.ndarray, tilt_deg: float = 0.0) -> tuple[float, float, float, float]:

@@ -41,6 +41,7 @@ from . import grow, losses, report, trim
 from .metrics import score
 from .optimise import (TERMS, WEIGHTS, AdamStage, Problem, check_gradient_memory, extended, schedule,
                        search_shading, shading_candidates)
+from .head import BODIES, fitted_body
 from .params import FitParams
 from .refine import choose_shading
 from .source import Source, describe, face_tilt, open_source
@@ -82,6 +83,7 @@ class FitOptions:
     hair_mask: str | None = None  # a user's hair mask (PNG, white = hair) instead of the segmentation's
     hair_layers: tuple[str, ...] = ()  # names of the hair layers of a PSD/ORA drawing (default: by name)
     head: str = "face"  # face: the head sphere fills the face box; cranium: fit/head.py's skull and tilt
+    body: str = "none"  # none, or bust: a neck and shoulders under the head (fit/head.py)
     grow: bool = True  # lay strands the silhouette does not need along drawn hair nothing covers (fit/grow.py)
 
     def check(self) -> None:
@@ -94,6 +96,8 @@ class FitOptions:
             raise DiffhairError(f"--size {self.size}: expected 32 to 2048 working pixels")
         if self.template != "auto" and self.template not in TEMPLATES:
             raise DiffhairError(f"--template {self.template}: expected auto or one of {', '.join(TEMPLATES)}")
+        if self.body not in BODIES:
+            raise DiffhairError(f"--body {self.body}: expected one of {', '.join(BODIES)}")
         if not 0 <= self.seed < 2**32:
             raise DiffhairError(f"--seed {self.seed}: expected 0 to {2**32 - 1}")
 
@@ -209,6 +213,8 @@ class Candidate:
     def __init__(self, name: str, style: Style, target: Target, sizes, options: FitOptions):
         self.name = name
         self.style = _palette_style(style, target)
+        if options.body != "none" or options.init is None:  # an --init style keeps its own body unless asked
+            self.style = self.style.replace(body=fitted_body(self.style, target, options.body))
         layout, hair, shading = build(self.style)
         self.layout, self.hair0 = pad_model(layout, hair, *sizes)
         self.template_hair = self.hair0  # hair0 changes where strands grow (_initial_from); the trim's floor does not
