@@ -103,3 +103,25 @@ def test_usd_bad_output_is_one_line_and_exit_2(tmp_path, capsys, monkeypatch):
     err = capsys.readouterr().err.strip().splitlines()
     assert "folder" in err[0] and err[-1].endswith("USD export needs usd-core: pip install 'diffhair[usd]'"), err
     assert not (tmp_path / "x.usda").exists()
+
+
+def test_a_body_is_written_as_capsules_on_its_axes(tmp_path):
+    from pxr import Gf, Usd, UsdGeom
+
+    from diffhair.body import bust
+
+    style = template("long")
+    caps = bust(style.head_center, style.head_radius)
+    path = tmp_path / "bust.json"
+    save_style(style.replace(body=tuple(map(tuple, caps))), path)
+    out = tmp_path / "bust.usda"
+    assert main(["export", str(path), "--out", str(out)]) == 0
+    stage = Usd.Stage.Open(str(out))
+    for k, (ax, ay, az, bx, by, bz, r) in enumerate(caps):
+        prim = UsdGeom.Capsule(stage.GetPrimAtPath(f"/Hair/body/capsule_{k}"))
+        assert prim and prim.GetRadiusAttr().Get() == pytest.approx(r)
+        h = prim.GetHeightAttr().Get()
+        world = UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(Usd.TimeCode.Default())
+        ends = [np.array(world.Transform(Gf.Vec3d(0.0, s * 0.5 * h, 0.0))) for s in (-1, 1)]
+        np.testing.assert_allclose(ends, [[ax, ay, az], [bx, by, bz]], atol=1e-5)
+    assert read_usd(out)[0].body == style.replace(body=tuple(map(tuple, caps))).body

@@ -12,7 +12,9 @@ dipped into the head moved out of it, as :func:`diffhair.model.build` settles th
   profile f(t) at the point's arc-length fraction (diameters, as USD's widths are);
 - ``primvars:displayColor``: one per curve (``uniform``), the hair's tone under the style's light
   at the strand's middle;
-- ``/Hair/head``: a ``UsdGeomSphere`` in the first skin tone;
+- ``/Hair/head``: a ``UsdGeomSphere`` in the first skin tone, and ``/Hair/body/capsule_K`` the
+  body's capsules (the neck and shoulders, where the style has them), ``UsdGeomCapsule`` along Y
+  turned and moved onto each capsule's axis;
 - the stage is Y up, and ``metersPerUnit`` makes the head a real head's size (:data:`HEAD_RADIUS_M`);
   diffhair's units are the head's radius, which has no size of its own;
 - the style file rides along as the ``/Hair`` prim's ``customData["diffhair:style"]`` (JSON), so
@@ -93,6 +95,8 @@ def export_usd(style: Style, out: str | Path) -> dict:
     r = float(style.head_radius)
     head.CreateExtentAttr([(-r, -r, -r), (r, r, r)])
     head.CreateDisplayColorAttr([tuple(map(float, style.shading.skin_tones.colors[0]))])
+    for k, cap in enumerate(np.asarray(style.body, np.float64).reshape(-1, 7)):
+        _capsule(stage, f"/Hair/body/capsule_{k}", cap, style.shading.skin_tones.colors[0])
 
     # USD picks the format by the file name, so the layer is exported under the real suffix in
     # a scratch folder and its bytes written over ``out`` in one step.
@@ -102,6 +106,24 @@ def export_usd(style: Style, out: str | Path) -> dict:
             raise DiffhairError(f"--out {out}: USD could not write the stage")
         atomic_write_bytes(out, tmp.read_bytes())
     return {"strands": int(len(c["counts"])), "points": int(len(c["points"])), "bytes": out.stat().st_size}
+
+
+def _capsule(stage, path: str, cap: np.ndarray, color) -> None:
+    """A UsdGeomCapsule (its axis Y, centred on the origin) turned from Y onto ``b - a`` and
+    moved to the axis's middle."""
+    Gf, _, _, UsdGeom, _ = _pxr()
+    a, b, r = cap[0:3], cap[3:6], float(cap[6])
+    axis = b - a
+    length = float(np.linalg.norm(axis))
+    prim = UsdGeom.Capsule.Define(stage, path)
+    prim.CreateAxisAttr(UsdGeom.Tokens.y)
+    prim.CreateHeightAttr(length)
+    prim.CreateRadiusAttr(r)
+    prim.CreateExtentAttr([(-r, -r - 0.5 * length, -r), (r, r + 0.5 * length, r)])
+    prim.CreateDisplayColorAttr([tuple(map(float, color))])
+    prim.AddTranslateOp().Set(Gf.Vec3d(*map(float, 0.5 * (a + b))))
+    if length > 1e-12:
+        prim.AddOrientOp().Set(Gf.Quatf(Gf.Rotation(Gf.Vec3d(0.0, 1.0, 0.0), Gf.Vec3d(*map(float, axis))).GetQuat()))
 
 
 def read_usd(path: str | Path) -> tuple[Style, dict[str, np.ndarray]]:
