@@ -20,7 +20,8 @@ HEAD = -2
 
 # Compiled, not run op by op: each operation run alone is a program of its own, compiled for
 # every image size and particle count (some forty of them a fit, about 5 s of a cold start).
-_body_maps = jax.jit(Body.maps)
+#: The renderer's body maps, compiled once for the host-side passes.
+body_maps = jax.jit(Body.maps)
 
 
 @jax.jit
@@ -33,7 +34,7 @@ def head_hits(layout: HairLayout, camera: Camera) -> tuple[np.ndarray, np.ndarra
     """Camera depth of the body (the head sphere, and the neck and shoulders where the model has
     them) at every pixel (inf off it) and its unit normal: the renderer's body maps, hard-edged."""
     cov, depth, normal = (np.asarray(a, np.float64)
-                          for a in _body_maps(camera, layout.head_center, layout.head_radius, 1e-3, layout.body))
+                          for a in body_maps(camera, layout.head_center, layout.head_radius, 1e-3, layout.body))
     return np.where(cov > 0.5, depth, np.inf), normal
 
 

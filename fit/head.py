@@ -14,8 +14,16 @@ import numpy as np
 
 #: What stands under the fit's head: ``none``, the head alone; ``bust``, an anime neck and
 #: shoulders (diffhair.body.bust) under the chin, so hair drawn cut off by the clothes can hang
-#: behind them instead of being trimmed to the drawn edge.
-BODIES = ("none", "bust")
+#: behind them instead of being trimmed to the drawn edge; ``auto``, the bust where the drawing
+#: shows one (:func:`drawn_bust`).
+BODIES = ("auto", "none", "bust")
+#: The bust is drawn where the hair covers less than this share of its image (below the head)...
+BUST_HAIR = 0.25
+#: ... and less than this share of the rest of it has the backdrop's colours (the border above
+#: the face: a body drawn to the image's bottom edge takes the lower border's colours).
+BUST_BACKDROP = 0.7
+#: Lab distance within which a colour is the backdrop's.
+BACKDROP_DE = 10.0
 
 #: How a fit places the head sphere: ``face``, its image is the face box (upright); ``cranium``,
 #: the anime skull fitted here, turned by the face's tilt.
@@ -42,7 +50,44 @@ def fitted_body(style, target, body: str) -> tuple[tuple[float, ...], ...]:
     face_w = target.head_box[2] - target.head_box[0]
     sphere_w = target.cranium_box[2] - target.cranium_box[0]
     width = 2.0 * float(style.head_radius) * face_w / max(sphere_w, 1e-9)
-    return tuple(map(tuple, bust(style.head_center, float(style.head_radius), width)))
+    capsules = bust(style.head_center, float(style.head_radius), width)
+    if body == "auto" and not drawn_bust(style, target, capsules):
+        return ()
+    return tuple(map(tuple, capsules))
+
+
+def drawn_bust(style, target, capsules: np.ndarray) -> bool:
+    """Whether the drawing shows a body where the bust ``capsules`` would be, seen as the fit
+    sees the head: little of the bust's image below the head is hair (hair drawn there hangs in
+    front of whatever is under it, or there is no body), and most of the rest is not the
+    backdrop (a head drawn alone on its background). On the generated drawings of seeds 0 to 29
+    (tuning) the hair took 0 to 12 % and the backdrop 0 to 40 %; on the example drawings, which
+    draw no body, the backdrop took 98 to 100 %."""
+    from skimage import color
+
+    from diffhair.camera import head_camera
+    from diffhair.fit.footprints import body_maps
+    from diffhair.fit.portrait import border_ring
+    from diffhair.fit.segment import main_colours
+
+    w, h = target.size
+    camera = head_camera(w, h, head_center=style.head_center, head_radius=style.head_radius,
+                         head_box=target.cranium_box, roll_deg=target.tilt_deg)
+    with_bust = np.asarray(body_maps(camera, style.head_center, style.head_radius, 1.0, capsules)[0]) > 0.5
+    head = np.asarray(body_maps(camera, style.head_center, style.head_radius, 1.0)[0]) > 0.5
+    region = with_bust & ~head
+    hair = np.asarray(target.hair, bool)
+    if region.sum() < 16 or hair[region].mean() >= BUST_HAIR:
+        return False
+    lab = color.rgb2lab(np.asarray(target.rgb, np.float64)[..., :3])
+    above = border_ring(hair.shape)
+    above[int(max(target.head_box[1], 0)):] = False
+    backdrop = main_colours(lab[above & ~hair], 0.05)
+    seen = lab[region & ~hair]
+    if len(backdrop) == 0 or len(seen) == 0:
+        return len(seen) > 0
+    near = np.min(np.linalg.norm(seen[:, None] - backdrop[None], axis=-1), axis=1) < BACKDROP_DE
+    return float(near.mean()) < BUST_BACKDROP
 
 
 def cranium_box(face_box, hair: np.ndarray, tilt_deg: float = 0.0) -> tuple[float, float, float, float]:

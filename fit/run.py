@@ -41,7 +41,7 @@ from . import grow, losses, report, trim
 from .metrics import score
 from .optimise import (TERMS, WEIGHTS, AdamStage, Problem, check_gradient_memory, extended, schedule,
                        search_shading, shading_candidates)
-from .head import BODIES, fitted_body
+from .head import BODIES, drawn_bust, fitted_body
 from .params import FitParams
 from .refine import choose_shading
 from .source import Source, describe, face_tilt, open_source
@@ -83,7 +83,7 @@ class FitOptions:
     hair_mask: str | None = None  # a user's hair mask (PNG, white = hair) instead of the segmentation's
     hair_layers: tuple[str, ...] = ()  # names of the hair layers of a PSD/ORA drawing (default: by name)
     head: str = "face"  # face: the head sphere fills the face box; cranium: fit/head.py's skull and tilt
-    body: str = "none"  # none, or bust: a neck and shoulders under the head (fit/head.py)
+    body: str = "auto"  # bust: a neck and shoulders under the head; none; auto: the bust where drawn (fit/head.py)
     grow: bool = True  # lay strands the silhouette does not need along drawn hair nothing covers (fit/grow.py)
 
     def check(self) -> None:
@@ -210,11 +210,12 @@ def _bucketed(c: RenderConfig, n_tiles: int, strip_tiles: int) -> RenderConfig:
 class Candidate:
     """One initial style, built, coloured and padded, with its Adam stage."""
 
-    def __init__(self, name: str, style: Style, target: Target, sizes, options: FitOptions):
+    def __init__(self, name: str, style: Style, target: Target, sizes, options: FitOptions, body: str = "none"):
+        """``body``: ``bust`` or ``none`` (``auto`` decided once for all candidates)."""
         self.name = name
         self.style = _palette_style(style, target)
-        if options.body != "none" or options.init is None:  # an --init style keeps its own body unless asked
-            self.style = self.style.replace(body=fitted_body(self.style, target, options.body))
+        if body == "bust" or options.init is None:  # an --init style keeps its own body unless asked for a bust
+            self.style = self.style.replace(body=fitted_body(self.style, target, body))
         layout, hair, shading = build(self.style)
         self.layout, self.hair0 = pad_model(layout, hair, *sizes)
         self.template_hair = self.hair0  # hair0 changes where strands grow (_initial_from); the trim's floor does not
@@ -304,7 +305,12 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
     else:
         names = [(options.template, template(options.template))]
     sizes = _standard_sizes([st for n, st in names if n == "init"])
-    cands = [Candidate(n, st, target, sizes, options) for n, st in names]
+    body = options.body
+    if body == "auto":
+        body = "bust" if drawn_bust(names[0][1], target, np.array(fitted_body(names[0][1], target, "bust"))) else "none"
+        if body == "bust":
+            log("body: the drawing shows a body under the chin; the hair may hang behind a bust there (--body none: not)")
+    cands = [Candidate(n, st, target, sizes, options, body) for n, st in names]
     clock.lap("build")
     config = _plan(cands, target)
     check_gradient_memory(config)  # before anything compiles (AdamStage checks again, as capacities grow)
@@ -576,6 +582,7 @@ def _finish(out: Path, target: Target, cand: Candidate, style: Style, hair, laye
         "head_box": list(target.head_box),
         "cranium_box": [round(v, 1) for v in target.cranium_box],  # the head sphere's image (fit/head.py)
         "tilt_deg": round(target.tilt_deg, 1),  # the face's, from its eyes (0 where none were found)
+        "body": "bust" if len(style.body) else "none",  # the capsules under the head (fit --body)
         "head_box_source": src.box_source,  # given, found (face.py) or default
         "segmentation": {"source": src.hair_source, "confidence": src.confidence},
         "palette": {k: [list(map(float, c)) for c in v] for k, v in target.palette.items()

@@ -7,6 +7,7 @@ import pytest
 from PIL import Image
 
 from diffhair.cli import main
+from diffhair.style import load_style
 from diffhair.fit.drawings import generate
 from diffhair.fit.evaluate import EvalOptions, contact_sheet, summarise, table
 from diffhair.fit.metrics import iou
@@ -60,6 +61,10 @@ def test_eval_cli_fits_generated_drawings_and_scores_them_against_their_truth(tm
     face, skull = fit_report["head_box"], fit_report["cranium_box"]
     assert np.allclose(face, truth.face_box, atol=0.01) and abs(skull[3] - face[3]) < 0.2
     assert skull[2] - skull[0] > 1.1 * (face[2] - face[0])
+    # The drawing shows shoulders under the chin with the hair cut off by the clothes: --body
+    # auto puts the bust there, and the style records it.
+    assert fit_report["options"]["body"] == "auto" and fit_report["body"] == "bust"
+    assert len(load_style(out / "color-5" / "fit" / "style.json").body) == 5
     assert (out / "summary.md").read_text().count("| 5 |") == 1
     with Image.open(out / "sheet.png") as im:
         assert im.size == (3 * 192, 192)

@@ -45,3 +45,28 @@ def test_generated_anime_heads_are_larger_than_their_faces():
         width = d.face_box[2] - d.face_box[0]
         r = _radius(cranium_box(d.face_box, d.hair)) / width
         assert 0.56 <= r <= 0.66, (seed, r)  # the hair's crown: 0.68 to 0.72 face widths round a centre above the face
+
+
+def test_auto_puts_a_bust_where_the_drawing_shows_a_body_under_the_chin():
+    """A generated drawing shows shoulders in clothes with the long hair cut off by them: a bust.
+    The example drawings draw a head alone on its backdrop (long's hair hangs down over it): none.
+    A drawing whose body is covered by hair hanging in front of it: none."""
+    from diffhair import template
+    from diffhair.fit.head import drawn_bust, fitted_body
+    from diffhair.fit.target import prepare_target
+
+    def decide(rgb, hair, box):
+        target = prepare_target(rgb, "color", box, 128, hair=hair)
+        style = template("long")
+        return drawn_bust(style, target, np.array(fitted_body(style, target, "bust")))
+
+    d = generate(5, 512, "color")
+    assert d.traits["style"] == "long" and decide(d.rgb, d.hair, d.face_box)
+    assert len(fitted_body(template("long"), prepare_target(d.rgb, "color", d.face_box, 128, hair=d.hair), "auto")) == 5
+    covered = d.hair.copy()
+    covered[int(d.face_box[3]):] = True  # hair over everything below the chin
+    assert not decide(d.rgb, covered, d.face_box)
+    for name, box in (("bob", (151, 145, 361, 355)), ("long", (161, 120, 351, 310))):
+        rgb = np.asarray(Image.open(DRAWINGS / f"{name}.png").convert("RGB"), np.float64) / 255
+        hair = np.asarray(Image.open(DRAWINGS / f"{name}.hair.png").convert("L")) > 127
+        assert not decide(rgb, hair, box), name
