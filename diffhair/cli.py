@@ -101,10 +101,10 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--head", choices=("face", "cranium"), default="face",
                    help="face: the head sphere's outline is the face box (default); cranium: an anime skull "
                         "sitting on the chin, sized by the hair round it and turned by the face's tilt")
-    f.add_argument("--body", choices=("auto", "none", "bust"), default="auto",
-                   help="bust: a neck and shoulders under the chin, which hide the hair that hangs behind them "
-                        "(drawn cut off by the clothes); none: the head alone; auto: the bust where the drawing "
-                        "shows a body under the chin (default)")
+    f.add_argument("--body", choices=("none", "auto", "bust"), default="none",
+                   help="none: the head alone (default); bust: a neck and shoulders under the chin, which hide the "
+                        "hair that hangs behind them (drawn cut off by the clothes); auto: the bust where the "
+                        "drawing shows a body under the chin")
     f.add_argument("--template", default="auto", help="initial template, or auto to try each (default)")
     f.add_argument("--init", metavar="STYLE.json", help="start from this style file instead of a template")
 
@@ -122,7 +122,7 @@ def _parser() -> argparse.ArgumentParser:
     fb.add_argument("--mode", choices=("color", "lines"), default="color", help="default for rows without a mode")
     fb.add_argument("--template", default="auto", help="default for rows without a template (default auto)")
     fb.add_argument("--head", choices=("face", "cranium"), default="face", help="every fit's head (see fit --head)")
-    fb.add_argument("--body", choices=("auto", "none", "bust"), default="auto", help="every fit's body (see fit --body)")
+    fb.add_argument("--body", choices=("none", "auto", "bust"), default="none", help="every fit's body (see fit --body)")
     fb.add_argument("--steps", type=int, default=150, help="Adam steps a fit (default 150)")
     fb.add_argument("--size", type=int, default=256, help="working resolution, longer side (default 256)")
     fb.add_argument("--seed", type=int, default=0, help="default for rows without a seed")
@@ -144,7 +144,7 @@ def _parser() -> argparse.ArgumentParser:
                     help="truth: each fit is given the true hair mask and face box (the fitting alone, default); "
                          "auto: both found in the drawing (the whole product)")
     ev.add_argument("--head", choices=("face", "cranium"), default="face", help="the fits' head (see fit --head)")
-    ev.add_argument("--body", choices=("auto", "none", "bust"), default="auto", help="the fits' body (see fit --body)")
+    ev.add_argument("--body", choices=("none", "auto", "bust"), default="none", help="the fits' body (see fit --body)")
     ev.add_argument("--template", default="auto", help="every fit's initial template, or auto (default)")
     ev.add_argument("--steps", type=int, default=150, help="Adam steps a fit (default 150)")
     ev.add_argument("--size", type=int, default=256, help="working resolution (default 256)")
@@ -266,7 +266,7 @@ def _fit(args, drawing=None, head_box=None) -> int:
                          template=getattr(args, "template", "auto"), init=init, steps=args.steps, size=args.size,
                          seed=args.seed, hair_mask=getattr(args, "hair_mask", None),
                          hair_layers=tuple(getattr(args, "hair_layer", None) or ()), head=getattr(args, "head", "face"),
-                         body=getattr(args, "body", "auto"), grow=args.grow)
+                         body=getattr(args, "body", "none"), grow=args.grow)
     try:
         fit(drawing, args.out, options, resume=args.resume)
     except FitInterrupted as e:

@@ -46,7 +46,7 @@ class BatchOptions:
     size: int = 256
     seed: int = 0
     head: str = "face"
-    body: str = "auto"
+    body: str = "none"
 
 
 @dataclass(frozen=True)

@@ -45,7 +45,7 @@ class EvalOptions:
     steps: int = 150
     size: int = 256  # the fits' working resolution
     head: str = "face"  # fit --head
-    body: str = "auto"  # fit --body
+    body: str = "none"  # fit --body
     template: str = "auto"  # fit --template
     grow: bool = True  # fit --no-grow turns it off
 

@@ -16,7 +16,7 @@ import numpy as np
 #: shoulders (diffhair.body.bust) under the chin, so hair drawn cut off by the clothes can hang
 #: behind them instead of being trimmed to the drawn edge; ``auto``, the bust where the drawing
 #: shows one (:func:`drawn_bust`).
-BODIES = ("auto", "none", "bust")
+BODIES = ("none", "auto", "bust")
 #: The bust is drawn where the hair covers less than this share of its image (below the head)...
 BUST_HAIR = 0.25
 #: ... and less than this share of the rest of it has the backdrop's colours (the border above

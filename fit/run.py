@@ -83,7 +83,7 @@ class FitOptions:
     hair_mask: str | None = None  # a user's hair mask (PNG, white = hair) instead of the segmentation's
     hair_layers: tuple[str, ...] = ()  # names of the hair layers of a PSD/ORA drawing (default: by name)
     head: str = "face"  # face: the head sphere fills the face box; cranium: fit/head.py's skull and tilt
-    body: str = "auto"  # bust: a neck and shoulders under the head; none; auto: the bust where drawn (fit/head.py)
+    body: str = "none"  # none; bust: a neck and shoulders under the head; auto: the bust where drawn (fit/head.py)
     grow: bool = True  # lay strands the silhouette does not need along drawn hair nothing covers (fit/grow.py)
 
     def check(self) -> None:

@@ -41,7 +41,7 @@ def test_summary_table_and_sheet_put_the_worst_fit_first():
 def test_eval_cli_fits_generated_drawings_and_scores_them_against_their_truth(tmp_path, capsys):
     out = tmp_path / "ev"
     assert main(["eval", "--generated", "1", "--seed", "5", "--out", str(out), "--steps", "1", "--size", "64",
-                 "--template", "bob", "--head", "cranium", "--no-grow"]) == 0
+                 "--template", "bob", "--head", "cranium", "--no-grow", "--body", "auto"]) == 0
     assert "hair IoU mean" in capsys.readouterr().out
     report = json.loads((out / "summary.json").read_text())
     (row,) = report["drawings"]
@@ -62,7 +62,7 @@ def test_eval_cli_fits_generated_drawings_and_scores_them_against_their_truth(tm
     assert np.allclose(face, truth.face_box, atol=0.01) and abs(skull[3] - face[3]) < 0.2
     assert skull[2] - skull[0] > 1.1 * (face[2] - face[0])
     # The drawing shows shoulders under the chin with the hair cut off by the clothes: --body
-    # auto puts the bust there, and the style records it.
+    # auto puts the bust there (--body reached the fit), and the style records it.
     assert fit_report["options"]["body"] == "auto" and fit_report["body"] == "bust"
     assert len(load_style(out / "color-5" / "fit" / "style.json").body) == 5
     assert (out / "summary.md").read_text().count("| 5 |") == 1
