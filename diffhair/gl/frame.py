@@ -87,9 +87,9 @@ def head_footprint(camera: Camera, head_center, head_radius: float) -> tuple[flo
 
 
 def body_uniforms(camera: Camera, body) -> dict:
-    """head.glsl's capsules (padded to MAX_CAPSULES) and the camera depth nearer than which
-    nothing of them is (``FAR`` without any): a splat nearer than the body's nearest point is
-    never behind it."""
+    """head.glsl's capsules (padded to MAX_CAPSULES; ``body_count`` is compiled in as
+    BODY_CAPSULES) and the camera depth nearer than which nothing of them is (``FAR`` without
+    any): a splat nearer than the body's nearest point is never behind it."""
     caps = as_capsules(body)
     padded = np.zeros((MAX_CAPSULES, 7))
     padded[:len(caps)] = caps

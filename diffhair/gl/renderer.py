@@ -82,8 +82,11 @@ class GLRenderer:
         ctx = self.ctx
         size = (self.width, self.height)
 
+        # The body's capsule count is compiled in: a style without one casts the head alone.
+        body = {"BODY_CAPSULES": len(layout.body)}
+
         def program(vert: str, frag: str):
-            return ctx.program(vertex_shader=shader_source(vert), fragment_shader=shader_source(frag))
+            return ctx.program(vertex_shader=shader_source(vert, body), fragment_shader=shader_source(frag, body))
 
         def target(components: int, dtype: str = "f4", size=size):
             tex = ctx.texture(size, components, dtype=dtype)
@@ -93,8 +96,8 @@ class GLRenderer:
 
         self.programs = {name: program("rect.vert", f"{name}.frag")
                          for name in ("body", "edges", "outline", "diffuse", "composite")}
-        self.programs["reference"] = ctx.program(vertex_shader=shader_source("reference.vert", {"RUN": RUN}),
-                                                 fragment_shader=shader_source("reference.frag", {"RUN": RUN}))
+        self.programs["reference"] = ctx.program(vertex_shader=shader_source("reference.vert", {"RUN": RUN, **body}),
+                                                 fragment_shader=shader_source("reference.frag", {"RUN": RUN, **body}))
         self.programs["strips"] = program("strips.vert", "strips.frag")
 
         # The reference and edge targets have a ring of PAD pixels round the image, drawn like the

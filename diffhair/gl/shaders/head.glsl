@@ -5,7 +5,8 @@
 uniform vec3 head_center;
 uniform float head_radius;
 uniform float aa_px;
-uniform int body_count;  // capsules under the head (0: the head alone)
+// BODY_CAPSULES (a define, the layout's count): capsules under the head, 0 for the head alone,
+// whose shaders then compile without the loop below.
 uniform vec4 capsule_a[MAX_CAPSULES];  // one end, and the radius in w
 uniform vec3 capsule_b[MAX_CAPSULES];  // the other end
 
@@ -60,7 +61,7 @@ Head cast_head(vec2 uv) {
     // The nearest surface the pixel mostly sees; where none covers half of it, the nearest.
     float key = depth + (coverage >= 0.5 ? 0.0 : FAR);
     float most = coverage;
-    for (int i = 0; i < body_count; ++i) {
+    for (int i = 0; i < BODY_CAPSULES; ++i) {
         Head c = cast_capsule(ray, capsule_a[i].xyz, capsule_b[i], capsule_a[i].w);
         float k = c.depth + (c.coverage >= 0.5 ? 0.0 : FAR);
         if (k < key) {
