@@ -1,20 +1,23 @@
 // The body seen through one pixel (paper 3.2's body), the JAX renderer's Body.maps: the head
 // sphere and the capsules of the neck and shoulders (diffhair.body), the coverage (anti-aliased
-// over aa_px pixels), the camera depth of the nearest surface and its unit normal. The body pass draws it; the reference pass casts it again where a splat may be behind
-// the head (a few flops cost llvmpipe less than a texel fetch), so the two agree by construction.
+// over aa_px pixels), the camera depth of the nearest surface and its unit normal. The body
+// pass draws it; the reference pass casts it again where a splat may be behind the body (a few
+// flops cost llvmpipe less than a texel fetch), so the two agree by construction.
 uniform vec3 head_center;
 uniform float head_radius;
 uniform float aa_px;
-// BODY_CAPSULES (a define, the layout's count): capsules under the head, 0 for the head alone,
-// whose shaders then compile without the loop below.
-uniform vec4 capsule_a[MAX_CAPSULES];  // one end, and the radius in w
-uniform vec3 capsule_b[MAX_CAPSULES];  // the other end
+// BODY_CAPSULES (a define, the layout's count): capsules under the head; 0 for the head alone,
+// whose shaders then compile as they did before there was a body.
 
 struct Head {
     float coverage;
     float depth;
     vec3 normal;
 };
+
+#if BODY_CAPSULES > 0
+uniform vec4 capsule_a[MAX_CAPSULES];  // one end, and the radius in w
+uniform vec3 capsule_b[MAX_CAPSULES];  // the other end
 
 // One capsule: the exact first hit (its side, else the nearer end sphere); off it, the ray's
 // closest approach to the axis gives the coverage, as for the sphere.
@@ -46,6 +49,8 @@ Head cast_capsule(vec3 ray, vec3 a, vec3 b, float r) {
     return Head(coverage, depth, (rel - clamp(dot(rel, ab) / ab2, 0.0, 1.0) * ab) / r);
 }
 
+#endif
+
 Head cast_head(vec2 uv) {
     vec3 dc = vec3((uv - principal) / focal, 1.0);
     vec3 ray = normalize(dc.x * cam_x + dc.y * cam_y + dc.z * cam_z);
@@ -57,6 +62,9 @@ Head cast_head(vec2 uv) {
     float depth = t * dot(ray, cam_z);
     float scale = sqrt(focal.x * focal.y) / max(depth, 1e-6);
     float coverage = smoothstep01((head_radius - closest) * scale / aa_px + 0.5);
+#if BODY_CAPSULES == 0
+    return Head(coverage, depth, (eye + t * ray - head_center) / head_radius);
+#else
     Head near = Head(coverage, depth, (eye + t * ray - head_center) / head_radius);
     // The nearest surface the pixel mostly sees; where none covers half of it, the nearest.
     float key = depth + (coverage >= 0.5 ? 0.0 : FAR);
@@ -72,4 +80,5 @@ Head cast_head(vec2 uv) {
     }
     near.coverage = most;
     return near;
+#endif
 }

@@ -44,7 +44,10 @@ void main() {
     int rev = int(run.z);
     v_count = count;
     vec3 hc = to_camera(head_center);
-    float near = min(hc.z - head_radius, body_near);
+    float near = hc.z - head_radius;
+#if BODY_CAPSULES > 0
+    near = min(near, body_near);
+#endif
     // The box's axis: from the run's first point to its last on screen.
     vec3 first = to_camera(points[0].xyz), last = to_camera(points[count].xyz);
     vec2 chord = project(last, 0.0).xy - project(first, 0.0).xy;
