@@ -30,7 +30,6 @@ _BUST = {
     "left chest": ((-0.5, 1.2, -0.3), (-0.6, 3.5, -0.3), 0.6),
     "right chest": ((0.5, 1.2, -0.3), (0.6, 3.5, -0.3), 0.6),
 }
-BUST_PARTS = tuple(_BUST)
 
 
 def bust(center, radius: float, face_width: float | None = None) -> np.ndarray:

@@ -41,7 +41,7 @@ from . import grow, losses, report, trim
 from .metrics import score
 from .optimise import (TERMS, WEIGHTS, AdamStage, Problem, check_gradient_memory, extended, schedule,
                        search_shading, shading_candidates)
-from .head import BODIES, drawn_bust, fitted_body
+from .head import BODIES, fitted_body
 from .params import FitParams
 from .refine import choose_shading
 from .source import Source, describe, face_tilt, open_source
@@ -307,7 +307,7 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
     sizes = _standard_sizes([st for n, st in names if n == "init"])
     body = options.body
     if body == "auto":
-        body = "bust" if drawn_bust(names[0][1], target, np.array(fitted_body(names[0][1], target, "bust"))) else "none"
+        body = "bust" if fitted_body(names[0][1], target, "auto") else "none"
         if body == "bust":
             log("body: the drawing shows a body under the chin; the hair may hang behind a bust there (--body none: not)")
     cands = [Candidate(n, st, target, sizes, options, body) for n, st in names]
