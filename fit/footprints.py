@@ -67,6 +67,50 @@ def segment_mask(xs: np.ndarray, ys: np.ndarray, a: np.ndarray, d: np.ndarray, r
     return (ox - u * dx) ** 2 + (oy - u * dy) ** 2 <= rr * rr
 
 
+#: At most this many (splat, pixel) pairs are tested at once: bounded memory on wide strands.
+PAIRS_PER_CHUNK = 1 << 21
+
+
+def covered_pixels(uv: np.ndarray, r: np.ndarray, nxt: np.ndarray, splats: np.ndarray,
+                   box: tuple[int, int, int, int]):
+    """The pixels each segment splat covers (hard, as :func:`segment_mask`), for the splats
+    ``splats`` in that order, within ``box`` = (x0, y0, x1, y1): chunks of (splat, y, x), each
+    splat tested only over its own bounding box (a tapered capsule lies inside the box of its two
+    end discs). One vectorised test per chunk, where a loop over the splats spent most of a small
+    fit's host time in the interpreter."""
+    x0, y0, x1, y1 = box
+    d, dr = uv[nxt] - uv, r[nxt] - r
+    reach = np.maximum(r, r[nxt])[:, None]
+    lo, hi = np.minimum(uv, uv[nxt]) - reach, np.maximum(uv, uv[nxt]) + reach
+    # Clipped before the cast, so splats far off the image give no huge integers; int() rounds
+    # toward zero as the cast does.
+    bx0 = np.maximum(np.clip(lo[splats, 0], -1, x1).astype(np.int64), x0)
+    by0 = np.maximum(np.clip(lo[splats, 1], -1, y1).astype(np.int64), y0)
+    bx1 = np.minimum(np.clip(hi[splats, 0], -1, x1).astype(np.int64) + 1, x1)
+    by1 = np.minimum(np.clip(hi[splats, 1], -1, y1).astype(np.int64) + 1, y1)
+    bw, bh = np.maximum(bx1 - bx0, 0), np.maximum(by1 - by0, 0)
+    area = bw * bh
+    ends = np.cumsum(area)
+    first = 0
+    while first < len(splats):
+        last = max(int(np.searchsorted(ends, ends[first] - area[first] + PAIRS_PER_CHUNK, "right")), first + 1)
+        k = np.arange(first, last)
+        j = np.repeat(k, area[k])  # index into splats, one per pair
+        offset = np.arange(len(j)) - np.repeat(ends[k] - area[k] - (ends[first] - area[first]), area[k])
+        xs = bx0[j] + offset % np.maximum(bw[j], 1)
+        ys = by0[j] + offset // np.maximum(bw[j], 1)
+        i = splats[j]
+        # segment_mask's arithmetic, pair by pair.
+        ox, oy = xs + 0.5 - uv[i, 0], ys + 0.5 - uv[i, 1]
+        dx, dy = d[i, 0], d[i, 1]
+        len2 = dx * dx + dy * dy
+        u = np.clip(np.where(len2 > 1e-4, (ox * dx + oy * dy) / np.maximum(len2, 1e-4), 0.0), 0.0, 1.0)
+        rr = r[i] + u * dr[i]
+        inside = (ox - u * dx) ** 2 + (oy - u * dy) ** 2 <= rr * rr
+        yield i[inside], ys[inside], xs[inside]
+        first = last
+
+
 def particle_footprints(layout: HairLayout, hair: HairParams, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
     """Which particle each pixel shows (-1 for nothing, :data:`HEAD` for the head) and its
     camera depth (inf for nothing): the segment splats painted hard back to front, the head
@@ -75,23 +119,17 @@ def particle_footprints(layout: HairLayout, hair: HairParams, camera: Camera) ->
     pos = np.asarray(parts.position, np.float64)
     uv, r, z = discs(camera, parts.position, parts.width)
     nxt = np.asarray(segment_ends(layout))
-    d, dr = uv[nxt] - uv, r[nxt] - r
     w, h = camera.width, camera.height
-    owner = np.full((h, w), -1, np.int64)
-    owner_z = np.full((h, w), np.inf)
     order = draw_order(layout, pos, np.asarray(camera.eye, np.float64))
     real = np.asarray(layout.size)[np.asarray(layout.strand)] > 0
-    lo = np.minimum(uv, uv[nxt]) - np.maximum(r, r[nxt])[:, None]
-    hi = np.maximum(uv, uv[nxt]) + np.maximum(r, r[nxt])[:, None]
-    for i in order[(z[order] > 0) & (z[nxt[order]] > 0) & real[order]]:
-        x0, x1 = max(int(lo[i, 0]), 0), min(int(hi[i, 0]) + 1, w)
-        y0, y1 = max(int(lo[i, 1]), 0), min(int(hi[i, 1]) + 1, h)
-        if x0 >= x1 or y0 >= y1:
-            continue
-        inside = segment_mask(np.arange(x0, x1) + 0.5, np.arange(y0, y1) + 0.5, uv[i:i + 1], d[i:i + 1],
-                              r[i:i + 1], dr[i:i + 1])[0]
-        owner[y0:y1, x0:x1][inside] = i
-        owner_z[y0:y1, x0:x1][inside] = z[i]
+    drawn = order[(z[order] > 0) & (z[nxt[order]] > 0) & real[order]]
+    rank = np.empty(len(uv), np.int64)
+    rank[drawn] = np.arange(len(drawn))
+    top = np.full(h * w, -1, np.int64)  # the latest-drawn splat's rank at each pixel: the one on top
+    for i, ys, xs in covered_pixels(uv, r, nxt, drawn, (0, 0, w, h)):
+        np.maximum.at(top, ys * w + xs, rank[i])
+    owner = np.where(top >= 0, drawn[np.maximum(top, 0)], -1).reshape(h, w)
+    owner_z = np.where(owner >= 0, z[np.maximum(owner, 0)], np.inf)
     head_z, _ = head_hits(layout, camera)
     front = head_z < owner_z
     owner[front] = HEAD
@@ -100,9 +138,7 @@ def particle_footprints(layout: HairLayout, hair: HairParams, camera: Camera) ->
 
 class StrandPaint:
     """A strand's segment splats painted into a box of the image: which pixels of it they show in
-    front of the head. Each splat is tested only over its own bounding box (a tapered capsule
-    lies inside the box of its two end discs): the same pixels as testing every splat over the
-    strand's whole box, at a small part of the work."""
+    front of the head (:func:`covered_pixels`)."""
 
     def __init__(self, uv, r, z, head_z: np.ndarray):
         h, w = head_z.shape
@@ -113,18 +149,9 @@ class StrandPaint:
         self.mask = np.zeros((y1 - self.y0, x1 - self.x0), bool)
         self.box = (slice(self.y0, y1), slice(self.x0, x1))
         nxt = np.minimum(np.arange(len(r)) + 1, len(r) - 1)  # a strand's particles, root first
-        d, dr = uv[nxt] - uv, r[nxt] - r
-        lo = np.minimum(uv, uv[nxt]) - np.maximum(r, r[nxt])[:, None]
-        hi = np.maximum(uv, uv[nxt]) + np.maximum(r, r[nxt])[:, None]
-        for i in np.nonzero(z > 0)[0]:
-            sx0, sx1 = max(int(lo[i, 0]), self.x0), min(int(hi[i, 0]) + 1, x1)
-            sy0, sy1 = max(int(lo[i, 1]), self.y0), min(int(hi[i, 1]) + 1, y1)
-            if sx0 >= sx1 or sy0 >= sy1:
-                continue
-            inside = segment_mask(np.arange(sx0, sx1) + 0.5, np.arange(sy0, sy1) + 0.5, uv[i:i + 1], d[i:i + 1],
-                                  r[i:i + 1], dr[i:i + 1])[0]
-            front = z[i] < head_z[sy0:sy1, sx0:sx1]
-            self.mask[sy0 - self.y0:sy1 - self.y0, sx0 - self.x0:sx1 - self.x0] |= inside & front
+        for i, ys, xs in covered_pixels(uv, r, nxt, np.nonzero(z > 0)[0], (self.x0, self.y0, x1, y1)):
+            front = z[i] < head_z[ys, xs]
+            self.mask[ys[front] - self.y0, xs[front] - self.x0] = True
 
     def add_to(self, count: np.ndarray, sign: int) -> None:
         count[self.box] += sign * self.mask

@@ -171,11 +171,13 @@ def palette_clusters(lab: np.ndarray, merge: float = 6.0, min_share: float = 0.0
     """Cluster Lab pixels around the peaks of their colour histogram. Returns (centres, index)."""
     flat = lab.reshape(-1, 3)
     q = np.round(flat / np.array([3.0, 4.0, 4.0])).astype(np.int64)
-    keys, inverse, counts = np.unique(q, axis=0, return_inverse=True, return_counts=True)
-    inverse = inverse.reshape(-1)
-    means = np.zeros((len(keys), 3))
-    np.add.at(means, inverse, flat)
-    means /= counts[:, None]
+    # The histogram's bins as one integer each, in the order of their (L, a, b) rows: a sort of
+    # integers where np.unique(axis=0) sorts rows, most of the time of preparing a drawing.
+    q -= q.min(0)
+    span = q.max(0) + 1
+    _, inverse, counts = np.unique((q[:, 0] * span[1] + q[:, 1]) * span[2] + q[:, 2],
+                                   return_inverse=True, return_counts=True)
+    means = np.stack([np.bincount(inverse, flat[:, k]) for k in range(3)], 1) / counts[:, None]
     centres: list[np.ndarray] = []
     for k in np.argsort(-counts, kind="stable"):
         if counts[k] < min_share * len(flat):
@@ -187,10 +189,9 @@ def palette_clusters(lab: np.ndarray, merge: float = 6.0, min_share: float = 0.0
     c = np.array(centres)
     for _ in range(iterations):  # k-means refinement from the peaks
         index = _nearest(flat, c)
-        for j in range(len(c)):
-            sel = index == j
-            if sel.any():
-                c[j] = flat[sel].mean(0)
+        n = np.bincount(index, minlength=len(c))
+        sums = np.stack([np.bincount(index, flat[:, k], minlength=len(c)) for k in range(3)], 1)
+        c = np.where(n[:, None] > 0, sums / np.maximum(n, 1)[:, None], c)
     return c, _nearest(flat, c).reshape(lab.shape[:2])
 
 

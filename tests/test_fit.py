@@ -20,7 +20,8 @@ from diffhair.fit.metrics import chamfer, iou, silhouette_chamfer
 from diffhair.fit.optimise import TERMS, AdamStage, schedule
 from diffhair.fit.run import Candidate, _plan, _standard_sizes
 from diffhair.io import save_png
-from diffhair.model import HairParams, build, particles_jit
+from diffhair.model import HairParams, build, particles_jit, segment_ends
+from diffhair.order import draw_order
 from diffhair.render import Renderer, Sharpness
 from diffhair.spline import dense_curve
 from diffhair.style import load_style
@@ -214,6 +215,33 @@ def test_particle_footprints_show_what_the_renderer_shows():
     assert np.median(np.abs(depth[both] - np.asarray(layers.depth)[both])) < 0.02
     head = owner == footprints.HEAD
     assert head.any() and not (head & hair_px).mean() > 0.02
+
+
+@pytest.mark.parametrize("chunk", [footprints.PAIRS_PER_CHUNK, 300])
+def test_particle_footprints_are_the_splats_painted_one_by_one_in_drawing_order(monkeypatch, chunk):
+    """The vectorised painting against the slow reference: every splat painted alone, in the
+    renderer's drawing order, over the whole image; also with chunks of a few splats each."""
+    monkeypatch.setattr(footprints, "PAIRS_PER_CHUNK", chunk)
+    style = template("spiky")
+    layout, hair, _ = build(style)
+    camera = head_camera(96, 96, head_center=style.head_center, head_radius=style.head_radius, yaw_deg=35.0)
+    owner, depth = footprints.particle_footprints(layout, hair, camera)
+    parts = particles_jit(layout, hair)
+    uv, r, z = footprints.discs(camera, parts.position, parts.width)
+    nxt = np.asarray(segment_ends(layout))
+    order = draw_order(layout, np.asarray(parts.position, np.float64), np.asarray(camera.eye, np.float64))
+    want, want_z = np.full((96, 96), -1), np.full((96, 96), np.inf)
+    xs = ys = np.arange(96) + 0.5
+    for i in order:
+        if z[i] > 0 and z[nxt[i]] > 0 and layout.size[layout.strand[i]] > 0:
+            inside = footprints.segment_mask(xs, ys, uv[i:i + 1], uv[nxt[i]:nxt[i] + 1] - uv[i:i + 1], r[i:i + 1],
+                                             r[nxt[i]:nxt[i] + 1] - r[i:i + 1])[0]
+            want[inside], want_z[inside] = i, z[i]
+    head_z, _ = footprints.head_hits(layout, camera)
+    front = head_z < want_z
+    want[front] = footprints.HEAD
+    assert (want >= 0).sum() > 500 and front.any()
+    assert np.array_equal(owner, want) and np.array_equal(depth, np.where(front, head_z, want_z))
 
 
 def test_a_strand_painting_is_every_splat_tested_over_the_strand_s_whole_box():
