@@ -26,7 +26,9 @@ from diffhair.errors import DiffhairError
 from diffhair.runtime import reset_peak_memory
 
 from .manifest import Job, read_manifest
-from .run import CHECKPOINT, FitInterrupted, FitOptions, fit, resumable
+from .checkpoint import CHECKPOINT, resumable
+from .options import FitOptions
+from .run import FitInterrupted, fit
 from .source import source_size
 
 #: The columns of summary.csv, in order.

@@ -15,7 +15,8 @@ def run_demo_bench() -> dict:
 
     from diffhair.cli import DEMO_HEAD_BOX
 
-    from .run import FitOptions, fit
+    from .options import FitOptions
+    from .run import fit
 
     compile_s = [0.0]
     events = ("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/jaxpr_to_mlir_module_duration",

@@ -28,7 +28,8 @@ from . import report
 from .drawings import generate, save
 from .head import BODIES, HEADS
 from .metrics import chamfer, iou, silhouette_chamfer
-from .run import FitOptions, fit
+from .options import FitOptions
+from .run import fit
 from .source import save_mask
 
 GIVEN = ("truth", "auto")

@@ -6,48 +6,45 @@
     Levenberg-Marquardt on the shading -> renders, metrics and plots at the drawing's resolution.
 
 Interrupting (Ctrl-C, SIGTERM) writes a checkpoint and the current style; ``resume=True``
-continues from the checkpoint.
+continues from the checkpoint. The stages' pieces live in their own modules: the options
+(``options``), the starting points and the renderer's plan (``candidate``), the checkpoint
+(``checkpoint``), the optimisers (``optimise``, ``refine``), the discrete steps (``grow``,
+``trim``) and the outputs (``report``).
 """
 
 from __future__ import annotations
 
-import functools
-import hashlib
-import json
 import math
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 from diffhair import stop
 from diffhair.camera import head_camera
-from diffhair.errors import DiffhairError
-from diffhair.io import atomic_write_bytes
-from diffhair.model import build, model_sizes, pad_model, particles_jit, to_style
-from diffhair.order import draw_order
+from diffhair.model import to_style
 from diffhair.runtime import CompileClock, peak_memory_mb
 from diffhair.render.pipeline import Renderer, RenderConfig, Sharpness, _larger, overflow
 from diffhair.render.tiles import TileGrid
-from diffhair.style import Style, save_style, style_to_dict
+from diffhair.style import Style
 from diffhair.templates import TEMPLATES, template
 
 from . import grow, losses, report, trim
+from .candidate import Candidate, bucketed, plan_config, standard_sizes
+from .checkpoint import CHECKPOINT, check_out, load_checkpoint, restore, restore_initial, save_progress
+from .head import fitted_body
 from .metrics import score
-from .optimise import (TERMS, WEIGHTS, AdamStage, Problem, check_gradient_memory, extended, schedule,
-                       search_shading, shading_candidates)
-from .head import BODIES, fitted_body
-from .params import FitParams
+from .optimise import (TERMS, WEIGHTS, AdamStage, check_gradient_memory, extended, schedule, search_shading,
+                       shading_candidates)
+from .options import FitOptions
 from .refine import choose_shading
 from .source import Source, describe, face_tilt, open_source
 from .target import ANALYSIS_SIDE, Target, prepare_target
 
-CHECKPOINT = "checkpoint.npz"
 #: ``--template auto``: every template gets TRIAL_STEPS Adam steps, and the best two (the second
 #: within TRIAL_CLOSE times the best's loss) go on to TRIAL_FINAL_STEPS before the better is kept.
 #: Eight steps favour a template that matches early over one that must move further but can: on
@@ -69,192 +66,11 @@ class FitInterrupted(Exception):
 
 
 @dataclass
-class FitOptions:
-    mode: str = "color"
-    head_box: tuple[float, float, float, float] | None = None  # drawing pixels; None: default framing
-    template: str = "auto"  # a template name, or "auto"
-    init: Style | None = None  # start from this style instead of a template
-    steps: int = 150
-    size: int = 256  # working resolution (longer side)
-    seed: int = 0
-    refine: bool = True  # Levenberg-Marquardt on the shading after Adam
-    trim: bool = True  # cut back strand tips the drawing does not show (fit/trim.py)
-    weights: dict = field(default_factory=dict)  # overrides of optimise.WEIGHTS
-    hair_mask: str | None = None  # a user's hair mask (PNG, white = hair) instead of the segmentation's
-    hair_layers: tuple[str, ...] = ()  # names of the hair layers of a PSD/ORA drawing (default: by name)
-    head: str = "face"  # face: the head sphere fills the face box; cranium: fit/head.py's skull and tilt
-    body: str = "none"  # none; bust: a neck and shoulders under the head; auto: the bust where drawn (fit/head.py)
-    grow: bool = True  # lay strands the silhouette does not need along drawn hair nothing covers (fit/grow.py)
-
-    def check(self) -> None:
-        """DiffhairError, naming the option, for a value no fit takes."""
-        if self.mode not in ("color", "lines"):
-            raise DiffhairError(f"--mode {self.mode}: expected color or lines")
-        if self.steps < 1 or self.steps > 100_000:
-            raise DiffhairError(f"--steps {self.steps}: expected 1 to 100000")
-        if not 32 <= self.size <= 2048:
-            raise DiffhairError(f"--size {self.size}: expected 32 to 2048 working pixels")
-        if self.template != "auto" and self.template not in TEMPLATES:
-            raise DiffhairError(f"--template {self.template}: expected auto or one of {', '.join(TEMPLATES)}")
-        if self.body not in BODIES:
-            raise DiffhairError(f"--body {self.body}: expected one of {', '.join(BODIES)}")
-        if not 0 <= self.seed < 2**32:
-            raise DiffhairError(f"--seed {self.seed}: expected 0 to {2**32 - 1}")
-
-    def fingerprint(self, drawing: bytes) -> dict:
-        # Not ``steps``: a fit resumes with more steps than it was started with (fit/run.py's
-        # ``planned``), so the checkpoint records its own.
-        d = {k: v for k, v in asdict(self).items() if k not in ("init", "steps")}
-        d["init"] = hashlib.sha256(json.dumps(style_to_dict(self.init)).encode()).hexdigest() if self.init else None
-        d["drawing"] = hashlib.sha256(drawing).hexdigest()
-        d["head_box"] = list(self.head_box) if self.head_box else None
-        d["hair_layers"] = list(self.hair_layers)
-        if self.hair_mask:  # the mask's pixels, not its name
-            d["hair_mask"] = hashlib.sha256(Path(self.hair_mask).read_bytes()).hexdigest()
-        d["code"] = code_version()
-        return d
-
-
-@functools.cache
-def code_version() -> str:
-    """diffhair's version and a hash of the source it runs (the package and its fit): a
-    checkpoint resumes only under the code that wrote it, as the resumed fit must be the
-    uninterrupted one bit for bit."""
-    import diffhair
-
-    return f"{diffhair.__version__}+{source_hash(Path(diffhair.__file__).parent, Path(__file__).parent)}"
-
-
-def source_hash(*folders: Path) -> str:
-    """A short hash of the Python and GLSL files under ``folders`` (names and contents)."""
-    h = hashlib.sha256()
-    for folder in folders:
-        for path in sorted(folder.rglob("*")):
-            if path.suffix in (".py", ".glsl", ".vert", ".frag") and path.is_file():
-                h.update(path.relative_to(folder).as_posix().encode() + b"\0" + path.read_bytes())
-    return h.hexdigest()[:12]
-
-
-@dataclass
 class FitResult:
     style: Style
     report: dict
     target: Target
     layers: object  # final Layers at the drawing's resolution
-
-
-# ----------------------------------------------------------------------------- set-up
-
-
-def _palette_style(style: Style, target: Target) -> Style:
-    """The initial style coloured from the drawing: hair tones, highlight, lines, skin."""
-    pal = target.palette
-    sh = style.shading
-    tones = sh.hair_tones
-    hair = [tuple(float(x) for x in c) for c in pal.get("hair", [])]
-    if hair:
-        k = len(tones.colors)
-        # Keep the template's tone count; spread the drawing's tones (dark to light) over it.
-        pick = np.round(np.linspace(0, len(hair) - 1, k)).astype(int)
-        tones = type(tones)(list(tones.thresholds), [hair[i] for i in pick])
-    spec = sh.specular
-    if pal.get("highlight"):
-        spec = type(spec)(**{**asdict(spec), "color": tuple(float(x) for x in pal["highlight"][0])})
-    outline = sh.outline
-    if pal.get("line"):
-        outline = type(outline)(outline.threshold, tuple(float(x) for x in pal["line"][0]))
-    skin = sh.skin_tones
-    if pal.get("skin"):
-        s = np.asarray(pal["skin"][0])
-        k = len(skin.colors)
-        skin = type(skin)(list(skin.thresholds), [tuple(float(x) for x in s * (0.85 + 0.15 * i / max(k - 1, 1)))
-                                                  for i in range(k)])
-    shading = type(sh)(**{**{f: getattr(sh, f) for f in sh.__dataclass_fields__}, "hair_tones": tones,
-                          "specular": spec, "outline": outline, "skin_tones": skin})
-    return style.replace(shading=shading)
-
-
-@functools.lru_cache(maxsize=1)
-def _template_sizes() -> tuple[tuple[int, int, int], ...]:
-    return tuple(model_sizes(template(n)) for n in TEMPLATES)
-
-
-def _standard_sizes(styles: list[Style]) -> tuple[int, int, int]:
-    """Strands, control points and specular samples that every template (and these styles) fits in."""
-    sizes = list(_template_sizes()) + [model_sizes(st) for st in styles]
-    return tuple(int(max(s[i] for s in sizes)) for i in range(3))
-
-
-def _bucket(x: int, m: int = 16) -> int:
-    """Round a capacity up to a step of a geometric ladder (ratio sqrt 2), so nearby fits share
-    compiled steps."""
-    if x <= m:
-        return m
-    k = math.ceil(2 * math.log2(x / m))
-    return int(m * math.ceil(2 ** (k / 2)))
-
-
-def _bucketed(c: RenderConfig, n_tiles: int, strip_tiles: int) -> RenderConfig:
-    from dataclasses import replace
-
-    # One more tile of span than planned: a splat that grows past it is clipped, which forces a
-    # recompile mid-fit (seen on the bob drawing at step 97 of 150).
-    return replace(c, span=c.span + 1, max_rows=_bucket(c.max_rows), max_tiles=min(_bucket(c.max_tiles), n_tiles),
-                   max_chunks=_bucket(c.max_chunks, 2), max_groups=_bucket(c.max_groups),
-                   # Strips are cheap and change most as the highlight moves: twice the room.
-                   strip_max_rows=_bucket(2 * c.strip_max_rows, 8),
-                   strip_max_tiles=min(_bucket(2 * c.strip_max_tiles, 8), strip_tiles),
-                   strip_max_chunks=_bucket(2 * c.strip_max_chunks, 2))
-
-
-class Candidate:
-    """One initial style, built, coloured and padded, with its Adam stage."""
-
-    def __init__(self, name: str, style: Style, target: Target, sizes, options: FitOptions, body: str = "none"):
-        """``body``: ``bust`` or ``none`` (``auto`` decided once for all candidates)."""
-        self.name = name
-        self.style = _palette_style(style, target)
-        if body == "bust" or options.init is None:  # an --init style keeps its own body unless asked for a bust
-            self.style = self.style.replace(body=fitted_body(self.style, target, body))
-        layout, hair, shading = build(self.style)
-        self.layout, self.hair0 = pad_model(layout, hair, *sizes)
-        self.template_hair = self.hair0  # hair0 changes where strands grow (_initial_from); the trim's floor does not
-        self.grown: list[dict] = []  # the growth events, for the report
-        self.shading0 = shading
-        w, h = target.work_size
-        self.camera = head_camera(w, h, head_center=self.style.head_center, head_radius=self.style.head_radius,
-                                  head_box=target.work_cranium_box(), roll_deg=target.tilt_deg)
-        weights = {**WEIGHTS[target.mode], **options.weights}
-        maps = {k: jnp.asarray(v) for k, v in target.maps.items()}
-        self.problem = Problem(self.layout, self.hair0, self.shading0, self.camera, maps,
-                               {k: jnp.asarray(weights[k], jnp.float32) for k in TERMS})
-        self.p0 = FitParams.start(self.hair0, self.shading0)
-        rng = np.random.default_rng(options.seed)
-        jitter = 1e-3 * rng.standard_normal(self.p0.offset.shape)
-        self.p0 = FitParams(**{**vars(self.p0), "offset": jnp.asarray(jitter, self.p0.offset.dtype)})
-        self.stage: AdamStage | None = None
-
-    def order(self) -> np.ndarray:
-        """Draw order of the current parameters (from the last step's particle positions)."""
-        pos = self.stage.positions
-        if pos is None:
-            hair, _ = self.stage.hair()
-            pos = particles_jit(self.layout, hair).position
-        return draw_order(self.layout, np.asarray(pos), np.asarray(self.camera.eye)).astype(np.int32)
-
-
-def _plan(cands: list[Candidate], target: Target) -> RenderConfig:
-    w, h = target.work_size
-    renderer = Renderer(cands[0].layout, w, h)
-    sharp = Sharpness.soft()
-    config = None
-    for c in cands:
-        renderer.layout = c.layout
-        one = renderer.plan(c.hair0, c.shading0, c.camera, sharp, headroom=2.0)
-        config = one if config is None else _larger(config, one)
-    n_tiles = renderer.grid_tiles()
-    return _bucketed(config, n_tiles, n_tiles)
-
 
 # ----------------------------------------------------------------------------- the fit
 
@@ -289,7 +105,7 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
     clock.lap("prepare")
     fingerprint = options.fingerprint(drawing.read_bytes())
 
-    ckpt = _load_checkpoint(out / CHECKPOINT, fingerprint, options.steps) if resume else None
+    ckpt = load_checkpoint(out / CHECKPOINT, fingerprint, options.steps) if resume else None
     if ckpt is not None and ckpt.get("phase", "main") == "trials":
         log("resuming: the interrupted fit had not started its main stage; starting again")
         ckpt = None
@@ -304,7 +120,7 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
         names = [(n, template(n)) for n in TEMPLATES]
     else:
         names = [(options.template, template(options.template))]
-    sizes = _standard_sizes([st for n, st in names if n == "init"])
+    sizes = standard_sizes([st for n, st in names if n == "init"])
     body = options.body
     if body == "auto":
         body = "bust" if fitted_body(names[0][1], target, "auto") else "none"
@@ -312,9 +128,9 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
             log("body: the drawing shows a body under the chin; the hair may hang behind a bust there (--body none: not)")
     cands = [Candidate(n, st, target, sizes, options, body) for n, st in names]
     clock.lap("build")
-    config = _plan(cands, target)
+    config = plan_config(cands, target)
     check_gradient_memory(config)  # before anything compiles (AdamStage checks again, as capacities grow)
-    _check_out(out)  # only once the options, the drawing (its box, its hair) and the memory are known to be good
+    check_out(out)  # only once the options, the drawing (its box, its hair) and the memory are known to be good
     clock.lap("plan")
     history: list[dict] = []
     step = 0
@@ -323,9 +139,9 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
         saved = ckpt.get("config")
         if saved is not None and (saved["width"], saved["height"]) == target.work_size:
             config = RenderConfig(**saved)  # the capacities the fit had grown to, not planned again
-        _restore_initial(cand, ckpt)
+        restore_initial(cand, ckpt)
         cand.stage = AdamStage(cand.problem, config, cand.p0)
-        cand.stage.p, cand.stage.state = _restore(ckpt, cand.stage.p, cand.stage.state)
+        cand.stage.p, cand.stage.state = restore(ckpt, cand.stage.p, cand.stage.state)
         history, step = ckpt["history"], ckpt["step"]
         more = f", {options.steps - planned} more than it was started with" if options.steps > planned else ""
         log(f"resuming at step {step} of {options.steps} ({cand.name}{more})")
@@ -360,16 +176,16 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
             if on_step is not None:
                 on_step(i + 1, history)
             if (i + 1) % 25 == 0:
-                _save_progress(out, cand, history, i + 1, fingerprint, phase, config, planned)
+                save_progress(out, cand, history, i + 1, fingerprint, phase, config, planned)
     except KeyboardInterrupt:
         bar.close()
         if cand.stage is None:  # interrupted before its first step: its initial state
             cand.stage = AdamStage(cand.problem, config, cand.p0)
-        _save_progress(out, cand, history if phase == "main" else [], len(history) if phase == "main" else 0,
+        save_progress(out, cand, history if phase == "main" else [], len(history) if phase == "main" else 0,
                        fingerprint, phase, config, planned)
         raise FitInterrupted(out) from None
     bar.close()
-    _save_progress(out, cand, history, options.steps, fingerprint, phase, config, planned)
+    save_progress(out, cand, history, options.steps, fingerprint, phase, config, planned)
     clock.lap("adam")
 
     try:  # the checkpoint holds every step: --resume does only what follows
@@ -496,7 +312,7 @@ def _grow(c: Candidate, sched, config: RenderConfig, stats, step: int, log) -> R
     """The shape grew past the planned capacities: plan again (one recompile), never drop."""
     hair, shading = c.stage.hair()
     r = Renderer(c.layout, config.width, config.height, config=config)
-    bigger = _bucketed(_larger(config, r.plan(hair, shading, c.camera, Sharpness.of(sched.sharpness), headroom=1.6)),
+    bigger = bucketed(_larger(config, r.plan(hair, shading, c.camera, Sharpness.of(sched.sharpness), headroom=1.6)),
                        r.grid_tiles(), r.grid_tiles())
     c.stage.retarget(bigger)
     log(f"{c.name}: the hair outgrew the renderer's capacities at step {step} "
@@ -614,148 +430,6 @@ class _Clock:
 
 def _range(x: np.ndarray) -> tuple[float, float]:
     return (float(np.min(x)), float(np.max(x))) if len(x) else (1.0, 1.0)
-
-
-# ----------------------------------------------------------------------------- files
-
-
-def _check_out(out: Path) -> None:
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise DiffhairError(f"--out {out}: cannot create the folder ({e.strerror or e})") from None
-    if not out.is_dir():
-        raise DiffhairError(f"--out {out}: not a folder")
-    probe = out / ".diffhair-write-test"
-    try:
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as e:
-        raise DiffhairError(f"--out {out}: folder is not writable ({e.strerror or e})") from None
-
-
-def _save_progress(out: Path, cand: Candidate, history: list, step: int, fingerprint: dict, phase: str,
-                   config: RenderConfig, planned: int) -> None:
-    """The checkpoint, then the style it holds: wherever a checkpoint is, a style.json of at
-    least that progress is beside it (both written atomically), and no earlier fit's outputs."""
-    report.clear_outputs(out)
-    _save_checkpoint(out, cand, history, step, fingerprint, phase, config, planned)
-    hair, shading = cand.stage.hair()
-    save_style(to_style(cand.style, cand.layout, hair, shading), out / "style.json")
-
-
-def _save_checkpoint(out: Path, cand: Candidate, history: list, step: int, fingerprint: dict,
-                     phase: str = "main", config: RenderConfig | None = None, planned: int | None = None) -> None:
-    import io
-
-    p_leaves = jax.tree.leaves(cand.stage.p)
-    s_leaves = jax.tree.leaves(cand.stage.state)
-    arrays = {f"p{i}": np.asarray(x) for i, x in enumerate(p_leaves)}
-    arrays |= {f"s{i}": np.asarray(x) for i, x in enumerate(s_leaves)}
-    # The initial shape as growth left it (the offsets are from it), and what grew.
-    arrays |= {"h0_points": np.asarray(cand.hair0.points), "h0_widths": np.asarray(cand.hair0.widths)}
-    meta = {"fingerprint": fingerprint, "template": cand.name, "step": step, "history": history,
-            "planned": planned if planned is not None else step,
-            "phase": phase, "n_p": len(p_leaves), "n_s": len(s_leaves), "grown": cand.grown,
-            # the renderer's capacities as they stood: a resumed fit runs the very same programs
-            "config": asdict(config) if config is not None else None}
-    buf = io.BytesIO()
-    np.savez(buf, meta=np.frombuffer(json.dumps(meta).encode(), np.uint8), **arrays)
-    atomic_write_bytes(out / CHECKPOINT, buf.getvalue())
-
-
-def resumable(path: Path, options: FitOptions, fingerprint: dict) -> bool:
-    """Whether ``fit(..., resume=True)`` would continue the checkpoint at ``path`` (one of this
-    very fit, under this code, that these options' steps continue)."""
-    try:
-        return _load_checkpoint(path, fingerprint, options.steps) is not None
-    except DiffhairError:
-        return False
-
-
-def _load_checkpoint(path: Path, fingerprint: dict, steps: int) -> dict | None:
-    import zipfile
-
-    if not path.exists():
-        raise DiffhairError(f"--resume: no checkpoint at {path}")
-    try:
-        with open(path, "rb") as f, np.load(f, allow_pickle=False) as z:  # closed even when not a zip
-            meta = json.loads(bytes(z["meta"]).decode())
-            _check_code(path, meta, fingerprint)  # first: another version's metadata may differ
-            _check_checkpoint_meta(meta)
-            meta["p"] = [z[f"p{i}"] for i in range(meta["n_p"])]
-            meta["s"] = [z[f"s{i}"] for i in range(meta["n_s"])]
-            meta["h0"] = (z["h0_points"], z["h0_widths"]) if {"h0_points", "h0_widths"} <= set(z.files) else None
-    except (OSError, ValueError, KeyError, TypeError, UnicodeDecodeError, zipfile.BadZipFile, EOFError) as e:
-        raise DiffhairError(f"--resume: {path} is not a diffhair checkpoint ({e})") from None
-    if meta["fingerprint"] != fingerprint:
-        diff = sorted(k for k in fingerprint if meta["fingerprint"].get(k) != fingerprint[k])
-        raise DiffhairError(f"--resume: {path} belongs to another fit (differs in {', '.join(diff)})")
-    least = max(meta["planned"], meta["step"])
-    if steps < least:
-        raise DiffhairError(f"--resume: {path} is a fit of {meta['planned']} steps that has done {meta['step']}; "
-                            f"--steps {steps} would not continue it (give --steps {least} or more)")
-    return meta
-
-
-def _check_code(path: Path, meta, fingerprint: dict) -> None:
-    """Refuse a checkpoint of other code (the resumed fit would not be the uninterrupted one)."""
-    theirs = meta.get("fingerprint") if isinstance(meta, dict) else None
-    theirs = theirs.get("code") if isinstance(theirs, dict) else None
-    if theirs != fingerprint["code"]:
-        raise DiffhairError(f"--resume: {path} was written by another version of diffhair "
-                            f"({theirs or 'an older one'}, this is {fingerprint['code']}); fit again without --resume")
-
-
-def _check_checkpoint_meta(meta) -> None:
-    """A checkpoint's metadata as ``_save_checkpoint`` writes it, or ValueError/TypeError."""
-    if not isinstance(meta, dict):
-        raise TypeError(f"metadata is a JSON {type(meta).__name__}, not an object")
-    kinds = {"fingerprint": dict, "template": str, "step": int, "history": list, "phase": str, "planned": int,
-             "n_p": int, "n_s": int}
-    for key, kind in kinds.items():
-        if not isinstance(meta.get(key), kind) or isinstance(meta.get(key), bool):
-            raise TypeError(f"metadata {key!r} is missing or not a {kind.__name__}")
-    if meta["phase"] not in ("trials", "main"):
-        raise ValueError(f"metadata phase {meta['phase']!r}")
-    if not 0 <= meta["step"] <= 100_000 or len(meta["history"]) != meta["step"]:
-        raise ValueError(f"step {meta['step']} with {len(meta['history'])} steps of history")
-    if not 1 <= meta["planned"] <= 100_000:
-        raise ValueError(f"a fit planned for {meta['planned']} steps")
-    if not all(isinstance(h, dict) and all(isinstance(v, (int, float)) for v in h.values()) for h in meta["history"]):
-        raise TypeError("history entries are not objects of numbers")
-    if not (0 < meta["n_p"] < 1000 and 0 < meta["n_s"] < 1000):
-        raise ValueError(f"{meta['n_p']} parameter and {meta['n_s']} state arrays")
-    grown = meta.get("grown", [])
-    if not isinstance(grown, list) or not all(isinstance(e, dict) and type(e.get("step")) is int for e in grown):
-        raise TypeError("metadata 'grown' is not a list of growth events")
-    config = meta.get("config")
-    if config is not None:
-        fields = set(RenderConfig.__dataclass_fields__)
-        if not isinstance(config, dict) or set(config) != fields or not all(
-                type(v) is int and 0 < v <= 1 << 26 for v in config.values()):
-            raise ValueError("renderer capacities are not RenderConfig's positive integers")
-
-
-def _restore(ckpt: dict, p, state):
-    def fill(tree, leaves):
-        treedef = jax.tree.structure(tree)
-        old = jax.tree.leaves(tree)
-        if len(old) != len(leaves) or any(np.shape(a) != np.shape(b) for a, b in zip(old, leaves)):
-            raise DiffhairError("--resume: the checkpoint does not match this version's model")
-        return jax.tree.unflatten(treedef, [jnp.asarray(b, dtype=jnp.asarray(a).dtype) for a, b in zip(old, leaves)])
-
-    return fill(p, ckpt["p"]), fill(state, ckpt["s"])
-
-
-def _restore_initial(c: Candidate, ckpt: dict) -> None:
-    """The candidate's initial shape as the checkpointed fit had grown it."""
-    if ckpt["h0"] is None or ckpt["h0"][0].shape != c.hair0.points.shape or ckpt["h0"][1].shape != c.hair0.widths.shape:
-        raise DiffhairError("--resume: the checkpoint does not hold this model's initial shape (h0_points, h0_widths)")
-    points, widths = ckpt["h0"]
-    c.hair0 = type(c.hair0)(jnp.asarray(points, c.hair0.points.dtype), jnp.asarray(widths, c.hair0.widths.dtype))
-    c.problem = c.problem._replace(hair0=c.hair0)
-    c.grown = list(ckpt.get("grown", []))
 
 
 def _progress(total: int, enabled: bool | None):

@@ -18,7 +18,7 @@ from diffhair.fit import FitOptions, fit, load_drawing, prepare_target
 from diffhair.fit import footprints, losses, optimise, refine, run, trim
 from diffhair.fit.metrics import chamfer, iou, silhouette_chamfer
 from diffhair.fit.optimise import TERMS, AdamStage, schedule
-from diffhair.fit.run import Candidate, _plan, _standard_sizes
+from diffhair.fit.candidate import Candidate, plan_config, standard_sizes
 from diffhair.io import save_png
 from diffhair.model import HairParams, build, particles_jit, segment_ends
 from diffhair.order import draw_order
@@ -99,8 +99,8 @@ def test_metrics_on_known_shapes():
 def bob_problem():
     file, box = EXAMPLES["bob"]
     target = prepare_target(load_drawing(DRAWINGS / file), "color", box)
-    cand = Candidate("bob", template("bob"), target, _standard_sizes([]), FitOptions())
-    return target, cand, _plan([cand], target)
+    cand = Candidate("bob", template("bob"), target, standard_sizes([]), FitOptions())
+    return target, cand, plan_config([cand], target)
 
 
 @pytest.mark.slow
@@ -568,8 +568,8 @@ def test_template_trials_pick_the_template_that_fits_line_art():
 
     target = prepare_target(load_drawing(DRAWINGS / "bob.lines.png"), "lines", EXAMPLES["bob"][1])
     options = FitOptions(mode="lines")  # 150 steps: the trials walk the schedule of a default fit
-    cands = [Candidate(n, template(n), target, _standard_sizes([]), options) for n in TEMPLATES]
-    chosen, _, said = run._trials(cands, target, options, _plan(cands, target), tqdm(disable=True), print)
+    cands = [Candidate(n, template(n), target, standard_sizes([]), options) for n in TEMPLATES]
+    chosen, _, said = run._trials(cands, target, options, plan_config(cands, target), tqdm(disable=True), print)
     assert chosen.name == "bob" and len(chosen.history) == run.TRIAL_FINAL_STEPS, said
     assert said.startswith("template trials:") and "; then " in said
 

@@ -320,7 +320,8 @@ def test_render_angles_must_be_finite_and_in_range(tmp_path, capsys):
                                     "step past its history", "planned for no steps", "history of strings"])
 def test_a_damaged_checkpoint_is_one_line_on_resume(tmp_path, capsys, damage):
     """What --resume finds in checkpoint.npz is checked before any of it is used."""
-    from diffhair.fit.run import CHECKPOINT, FitOptions
+    from diffhair.fit import FitOptions
+    from diffhair.fit.checkpoint import CHECKPOINT
 
     out = tmp_path / "o"
     out.mkdir()
@@ -355,7 +356,8 @@ def test_a_damaged_checkpoint_is_one_line_on_resume(tmp_path, capsys, damage):
 def test_a_checkpoint_of_other_code_is_refused_on_resume(tmp_path, capsys, code):
     """A resumed fit is the uninterrupted one bit for bit only under the code that wrote the
     checkpoint: one from another version (or from before versions were recorded) is refused."""
-    from diffhair.fit.run import CHECKPOINT, FitOptions
+    from diffhair.fit import FitOptions
+    from diffhair.fit.checkpoint import CHECKPOINT
 
     out = tmp_path / "o"
     out.mkdir()
@@ -376,7 +378,7 @@ def test_a_checkpoint_of_other_code_is_refused_on_resume(tmp_path, capsys, code)
 
 def _resume_from(out, meta, *args) -> int:
     """``fit --resume`` of bob.png from a checkpoint of ``meta`` and one-element arrays."""
-    from diffhair.fit.run import CHECKPOINT
+    from diffhair.fit.checkpoint import CHECKPOINT
 
     buf = io.BytesIO()
     np.savez(buf, meta=np.frombuffer(json.dumps(meta).encode(), np.uint8), p0=np.zeros(3), s0=np.zeros(3))
@@ -389,7 +391,7 @@ def _resume_from(out, meta, *args) -> int:
 def test_resuming_with_fewer_steps_than_the_checkpoint_is_refused(tmp_path, capsys, planned, done):
     """A fit continues with as many steps as it was started with, or more (the extra ones at
     the schedule's end); fewer would be another fit, neither the started one nor a fresh one."""
-    from diffhair.fit.run import FitOptions
+    from diffhair.fit import FitOptions
 
     out = tmp_path / "o"
     out.mkdir()
@@ -403,7 +405,7 @@ def test_resuming_with_fewer_steps_than_the_checkpoint_is_refused(tmp_path, caps
 def test_a_checkpoint_without_the_initial_shape_is_refused_on_resume(tmp_path, capsys):
     """The checkpoint keeps the initial shape as growth left it (the offsets are from it): one
     without it cannot be resumed to the uninterrupted fit."""
-    from diffhair.fit.run import FitOptions
+    from diffhair.fit import FitOptions
 
     out = tmp_path / "o"
     out.mkdir()
@@ -416,7 +418,7 @@ def test_a_checkpoint_without_the_initial_shape_is_refused_on_resume(tmp_path, c
 
 def test_the_code_version_follows_the_source(tmp_path):
     import diffhair
-    from diffhair.fit.run import code_version, source_hash
+    from diffhair.fit.options import code_version, source_hash
 
     a, b = tmp_path / "a", tmp_path / "b"
     for folder in (a, b):

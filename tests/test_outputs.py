@@ -12,7 +12,7 @@ import pytest
 
 from diffhair import stop, template
 from diffhair.fit import report
-from diffhair.fit.run import FitInterrupted, FitOptions, fit
+from diffhair.fit import FitInterrupted, FitOptions, fit
 
 DRAWING = os.path.join(os.path.dirname(__file__), "..", "docs", "drawings", "bob.png")
 
