@@ -15,6 +15,13 @@ from skimage import color, filters, morphology, segmentation
 from .portrait import below_chin, below_face, chest, seed_band
 from .target import _fill_from_regions
 
+#: The image's edge, drawn as a line this many pixels wide.
+FRAME = 2
+#: A lock's greatest half-thickness, in face widths: a region off the edge farther than this
+#: from its lines somewhere is not hair (the hair strips that run off the edges of the tuning
+#: drawings reach 0.08 to 0.19; the background pieces the edge's line cuts off, 0.2 to 0.6).
+LOCK = 0.22
+
 
 def _adjacent_pairs(labels: np.ndarray) -> np.ndarray:
     """Pairs of different labels that touch (4-neighbourhood), each once."""
@@ -34,7 +41,14 @@ def segment_lines(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray]:
     band = seed_band(box, (h, w))
     if lum.max() - lum.min() < 0.1:
         return np.zeros((h, w), bool), band
-    ink = ndimage.binary_closing(lum < filters.threshold_otsu(lum), structure=morphology.disk(1))
+    # The image's sides and bottom are lines too: hair running off the drawing there (a twin
+    # tail, a lock) is closed at the edge, not joined to the background along it where its
+    # lines stop short of the edge. Not the top: spikes run off it, and so do the gaps between
+    # them, which a line there would close into regions of their own.
+    frame = np.zeros((h, w), bool)
+    frame[-FRAME:] = True
+    frame[:, :FRAME] = frame[:, -FRAME:] = True
+    ink = ndimage.binary_closing((lum < filters.threshold_otsu(lum)) | frame, structure=morphology.disk(1)) | frame
     regions, n = ndimage.label(~ink)
     count = np.bincount(regions.ravel(), minlength=n + 1).astype(float)
 
@@ -42,7 +56,7 @@ def segment_lines(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray]:
         return np.bincount(regions[where].ravel(), minlength=n + 1) / np.maximum(count, 1)
 
     rim = np.zeros((h, w), bool)
-    rim[0] = rim[-1] = rim[:, 0] = rim[:, -1] = True
+    rim[0] = rim[-FRAME - 1] = rim[:, FRAME] = rim[:, -FRAME - 1] = True
     on_rim = np.bincount(regions[rim].ravel(), minlength=n + 1)
     on_rim[0] = 0
     x0, y0, x1, y1 = box
@@ -52,8 +66,15 @@ def segment_lines(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray]:
         in_face = share(ndimage.binary_fill_holes(ndimage.binary_dilation(regions == face, iterations=3))) > 0.9
     # The clothes: regions that reach the chest and lie all but wholly below the chin.
     worn = (share(chest(box, (h, w))) > 0) & (share(below_chin(box, (h, w))) > 0.95)
-    hair = ~((np.arange(n + 1) == on_rim.argmax()) | in_face | (share(below_face(box, (h, w))) > 0.5)
-             | worn | (count < 2e-4 * h * w) | (count > 0.4 * h * w))
+    # Off the sides or the bottom, wholly below the chin or thicker than a lock: the clothes, or
+    # the background the edge's line cut off between them and the hair (hair off the edge, a tail
+    # or a lock, comes down from beside the face, a strip between its two outlines).
+    labels = np.arange(n + 1)
+    thick = ndimage.maximum(ndimage.distance_transform_edt(regions > 0), regions, labels) > LOCK * (x1 - x0)
+    low = ndimage.minimum(np.mgrid[0:h, 0:w][0], regions, labels) >= y1
+    off_edge = np.bincount(regions[ndimage.binary_dilation(frame) & ~frame].ravel(), minlength=n + 1) > 0
+    hair = ~((labels == on_rim.argmax()) | in_face | (share(below_face(box, (h, w))) > 0.5)
+             | worn | (off_edge & (low | thick)) | (count < 2e-4 * h * w) | (count > 0.4 * h * w))
     hair[0] = False
     # Regions across a line from each other are neighbours.
     pairs = _adjacent_pairs(segmentation.expand_labels(regions, distance=3))

@@ -81,10 +81,12 @@ def test_segments_generated_illustrations():
     (92, "color", "the shadow band of twin tails running off the drawing"),
     (55, "color", "hair of the skin's colour running into the face"),
     (0, "lines", "the clothes' region beside twin tails"),
+    (32, "lines", "twin tails whose lines run off the drawing's sides and bottom"),
+    (1, "lines", "hatched twin tails off the drawing's bottom"),
 ])
 def test_tells_hair_from_what_touches_it(seed, kind, what):
     """Each of these drawings lost its hair, or took something else for it, before the rules
-    that tell them apart (0.42, 0.19, 0.56, 0.69 and 0.33 IoU then)."""
+    that tell them apart (0.42, 0.19, 0.56, 0.69, 0.33, 0.38 and 0.43 IoU then)."""
     d = generate(seed, 512, kind)
     assert iou(segment(d.rgb, d.face_box, kind).hair, d.hair) > (0.75 if kind == "color" else 0.55), what
 
