@@ -33,9 +33,10 @@ def _adjacent_pairs(labels: np.ndarray) -> np.ndarray:
 
 def segment_lines(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray]:
     """The hair mask of line art (float RGB, the face box in pixels) and the seed band: the
-    regions the lines enclose (gaps of a pixel closed), grown from those in the band over
-    neighbouring regions (across a line), except the background (the region most on the border),
-    the face and what it encloses (eyes, mouth), the body, and specks."""
+    regions the lines enclose (gaps of a pixel closed, the drawing's sides and bottom closed as a
+    line), grown from those in the band over neighbouring regions (across a line), except the
+    background (the region most on the border, and what the edge cuts off of it), the face and
+    what it encloses (eyes, mouth), the body, and specks."""
     h, w = rgb.shape[:2]
     lum = color.rgb2gray(rgb)
     band = seed_band(box, (h, w))
