@@ -40,7 +40,7 @@ def segment_lines(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray]:
     h, w = rgb.shape[:2]
     lum = color.rgb2gray(rgb)
     band = seed_band(box, (h, w))
-    if lum.max() - lum.min() < 0.1:
+    if lum.max() - lum.min() < 0.1 or min(h, w) <= 2 * FRAME + 1:  # blank, or too small to hold a region
         return np.zeros((h, w), bool), band
     # The image's sides and bottom are lines too: hair running off the drawing there (a twin
     # tail, a lock) is closed at the edge, not joined to the background along it where its
@@ -69,10 +69,12 @@ def segment_lines(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray]:
     worn = (share(chest(box, (h, w))) > 0) & (share(below_chin(box, (h, w))) > 0.95)
     # Off the sides or the bottom, wholly below the chin or thicker than a lock: the clothes, or
     # the background the edge's line cut off between them and the hair (hair off the edge, a tail
-    # or a lock, comes down from beside the face, a strip between its two outlines).
+    # or a lock, comes down from beside the face, a strip between its two outlines). A crown that
+    # is one region with side locks running off the bottom is thick and goes too (it went with the
+    # background before the edge was a line).
     labels = np.arange(n + 1)
     thick = ndimage.maximum(ndimage.distance_transform_edt(regions > 0), regions, labels) > LOCK * (x1 - x0)
-    low = ndimage.minimum(np.mgrid[0:h, 0:w][0], regions, labels) >= y1
+    low = ndimage.minimum(np.broadcast_to(np.arange(h)[:, None], (h, w)), regions, labels) >= y1
     off_edge = np.bincount(regions[ndimage.binary_dilation(frame) & ~frame].ravel(), minlength=n + 1) > 0
     hair = ~((labels == on_rim.argmax()) | in_face | (share(below_face(box, (h, w))) > 0.5)
              | worn | (off_edge & (low | thick)) | (count < 2e-4 * h * w) | (count > 0.4 * h * w))

@@ -244,17 +244,21 @@ def test_particle_footprints_are_the_splats_painted_one_by_one_in_drawing_order(
     assert np.array_equal(owner, want) and np.array_equal(depth, np.where(front, head_z, want_z))
 
 
-def test_a_strand_painting_is_every_splat_tested_over_the_strand_s_whole_box():
+@pytest.mark.parametrize("chunk", [footprints.PAIRS_PER_CHUNK, 300])
+def test_a_strand_painting_is_every_splat_tested_over_the_strand_s_whole_box(monkeypatch, chunk):
     """``StrandPaint`` tests each segment splat over its own box only: the same pixels as the
-    slow reference (every splat over the strand's whole box), in front of the head and behind it."""
+    slow reference (every splat over the strand's whole box), in front of the head and behind it;
+    also a few splats a chunk."""
+    monkeypatch.setattr(footprints, "PAIRS_PER_CHUNK", chunk)
     style = template("spiky")
     layout, hair, _ = build(style)
     camera = head_camera(192, 192, head_center=style.head_center, head_radius=style.head_radius, yaw_deg=35.0)
     head_z, _ = footprints.head_hits(layout, camera)
     parts = particles_jit(layout, hair)
     uv, r, z = footprints.discs(camera, parts.position, parts.width)
-    # Off the image's top-left corner as well: boxes clipped, pixel coordinates negative.
-    views = [(uv, False), (uv - np.array([70.0, 60.0]), True)]
+    # Off the image's top-left corner as well (boxes clipped, pixel coordinates negative), and
+    # off its bottom-right.
+    views = [(uv, False), (uv - np.array([70.0, 60.0]), True), (uv + np.array([70.0, 60.0]), False)]
     hidden = clipped = 0
     for (uv, shifted), s in [(v, s) for v in views for s in np.nonzero(layout.real_strands)[0]]:
         sl = slice(layout.first[s], layout.first[s] + layout.size[s])

@@ -302,6 +302,12 @@ def test_bad_layered_files_and_masks_are_one_line_exit_2(tmp_path, capsys):
     white = tmp_path / "white.png"
     Image.new("RGB", (128, 128), (255, 255, 255)).save(white)
     _one_line_exit_2(capsys, ["segment", white, "--out", tmp_path / "m.png"], "no hair found")
+    # Line art narrower than the drawing's edge taken as a line (a traceback once).
+    stripes = np.full((2, 40), 255, np.uint8)
+    stripes[:, ::3] = 0
+    Image.fromarray(stripes).save(tmp_path / "stripes.png")
+    _one_line_exit_2(capsys, ["segment", tmp_path / "stripes.png", "--mode", "lines", "--out", tmp_path / "m.png"],
+                     "no hair found")
     assert not (tmp_path / "m.png").exists()
     # Masks: another size, another mode, nothing white.
     bob = DRAWINGS / "bob.png"
