@@ -58,12 +58,16 @@ def segment_mask(xs: np.ndarray, ys: np.ndarray, a: np.ndarray, d: np.ndarray, r
     """(n, len(ys), len(xs)): which pixel centres each segment splat covers, hard (as the
     renderer's :func:`~diffhair.render.splat.capsule_alpha` at its hard settings): within
     r + u dr of the point a + u d nearest them, u in [0, 1]."""
-    ox = xs[None, None, :] - a[:, 0, None, None]
-    oy = ys[None, :, None] - a[:, 1, None, None]
-    dx, dy = d[:, 0, None, None], d[:, 1, None, None]
+    return _within(xs[None, None, :] - a[:, 0, None, None], ys[None, :, None] - a[:, 1, None, None],
+                   d[:, 0, None, None], d[:, 1, None, None], r[:, None, None], dr[:, None, None])
+
+
+def _within(ox, oy, dx, dy, r, dr) -> np.ndarray:
+    """Whether points at offset (ox, oy) from a segment's start lie within r + u dr of the point
+    u of the segment (dx, dy) nearest them, u in [0, 1] (arrays broadcast)."""
     len2 = dx * dx + dy * dy
     u = np.clip(np.where(len2 > 1e-4, (ox * dx + oy * dy) / np.maximum(len2, 1e-4), 0.0), 0.0, 1.0)
-    rr = r[:, None, None] + u * dr[:, None, None]
+    rr = r + u * dr
     return (ox - u * dx) ** 2 + (oy - u * dy) ** 2 <= rr * rr
 
 
@@ -100,13 +104,7 @@ def covered_pixels(uv: np.ndarray, r: np.ndarray, nxt: np.ndarray, splats: np.nd
         xs = bx0[j] + offset % np.maximum(bw[j], 1)
         ys = by0[j] + offset // np.maximum(bw[j], 1)
         i = splats[j]
-        # segment_mask's arithmetic, pair by pair.
-        ox, oy = xs + 0.5 - uv[i, 0], ys + 0.5 - uv[i, 1]
-        dx, dy = d[i, 0], d[i, 1]
-        len2 = dx * dx + dy * dy
-        u = np.clip(np.where(len2 > 1e-4, (ox * dx + oy * dy) / np.maximum(len2, 1e-4), 0.0), 0.0, 1.0)
-        rr = r[i] + u * dr[i]
-        inside = (ox - u * dx) ** 2 + (oy - u * dy) ** 2 <= rr * rr
+        inside = _within(xs + 0.5 - uv[i, 0], ys + 0.5 - uv[i, 1], d[i, 0], d[i, 1], r[i], dr[i])
         yield i[inside], ys[inside], xs[inside]
         first = last
 
