@@ -11,7 +11,7 @@ import numpy as np
 
 from .camera import head_camera
 from .errors import DiffhairError
-from .io import atomic_path, to_uint8
+from .io import atomic_path, check_writable_file, to_uint8
 from .model import build, particle_frames, particles
 from .physics import MOTIONS, HairSimulation, motion
 from .style import Style
@@ -57,8 +57,7 @@ def render_animation(style: Style, out: str | Path, *, frames: int = 48, motion_
     kind = out.suffix.lower()
     if kind not in (".gif", ".mp4"):
         raise DiffhairError(f"--out {out}: expected a .gif or .mp4 file name")
-    if not (out.parent if str(out.parent) else Path(".")).is_dir():
-        raise DiffhairError(f"--out {out}: folder {out.parent} does not exist")
+    check_writable_file(out)
     if not 1 <= frames <= 2000:
         raise DiffhairError(f"--frames: expected 1 to 2000, got {frames}")
     w, h = size

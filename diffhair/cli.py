@@ -292,7 +292,7 @@ def _segment(args) -> int:
     from .camera import parse_head_box
     from .fit.report import segment_sheet
     from .fit.source import describe, open_source, save_mask, source_size
-    from .io import save_png
+    from .io import check_writable_file, save_png
 
     out = Path(args.out)
     for name, path in (("--out", out), ("--sheet", Path(args.sheet) if args.sheet else None)):
@@ -300,8 +300,7 @@ def _segment(args) -> int:
             continue
         if path.suffix.lower() != ".png":
             raise DiffhairError(f"{name} {path}: expected a .png file name")
-        if str(path.parent) and not path.parent.exists():
-            raise DiffhairError(f"{name} {path}: folder {path.parent} does not exist")
+        check_writable_file(path, name)
     size = source_size(args.drawing)
     box = parse_head_box(args.head_box, *size) if args.head_box else None
     src = open_source(args.drawing, args.mode, box, hair_layers=args.hair_layer)
@@ -347,11 +346,13 @@ def _demo(args) -> int:
 
 
 def _templates(args) -> int:
+    from .io import check_writable_file
     from .style import save_style
     from .templates import TEMPLATES, template
 
     if args.export:
         name, out = args.export
+        check_writable_file(out, "--export")
         save_style(template(name), Path(out))
         print(f"wrote {out}")
         return 0
@@ -364,7 +365,7 @@ def _render(args) -> int:
     import numpy as np
 
     from .camera import head_camera, parse_head_box
-    from .io import save_png
+    from .io import check_writable_file, save_png
     from .model import build
     from .render import Renderer, Sharpness
     from .style import load_style
@@ -372,8 +373,7 @@ def _render(args) -> int:
     out = Path(args.out)
     if out.suffix.lower() != ".png":
         raise DiffhairError(f"--out {out}: expected a .png file name")
-    if not out.parent.exists() and str(out.parent):
-        raise DiffhairError(f"--out {out}: folder {out.parent} does not exist")
+    check_writable_file(out)
     style = load_style(args.style)
     w, h = args.size
     box = parse_head_box(args.head_box, w, h) if args.head_box else None
@@ -413,9 +413,11 @@ def _animate(args) -> int:
 
 def _export(args) -> int:
     from .export import writer_for
+    from .io import check_writable_file
     from .style import load_style
 
     write = writer_for(args.out, args.vrm, args.max_bones)  # refused before the style is read
+    check_writable_file(args.out)
     info = write(load_style(args.style), args.out)
     if "triangles" in info:
         print(f"wrote {args.out} ({info['vertices']} vertices, {info['triangles']} triangles, "

@@ -41,6 +41,40 @@ def atomic_path(path: Path):
         raise
 
 
+def check_writable_file(path: str | os.PathLike, flag: str = "--out") -> None:
+    """Refuse, before any work is done, an output file that could not be written: its folder
+    missing, not a folder, or one this process may not write in. Leaves nothing behind."""
+    path = Path(path)
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.exists():
+        raise DiffhairError(f"{flag} {path}: folder {folder} does not exist")
+    _probe(folder, f"{flag} {path}")
+
+
+def check_writable_folder(folder: str | os.PathLike, flag: str = "--out") -> None:
+    """Refuse, before any work is done and without creating it, an output folder that could not
+    be made or written: it, or the nearest of its parents that exists, must be a folder this
+    process may write in."""
+    folder = Path(folder)
+    existing = folder
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    _probe(existing, f"{flag} {folder}")
+
+
+def _probe(folder: Path, said: str) -> None:
+    """A temporary file made and removed in ``folder``: the write a result will need (a test of
+    permissions alone is wrong for root, read-only mounts and ACLs)."""
+    if not folder.is_dir():
+        raise DiffhairError(f"{said}: {folder} is not a folder")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".diffhair-write-test.", dir=folder)
+    except OSError as e:
+        raise DiffhairError(f"{said}: cannot write in {folder} ({e.strerror or e})") from None
+    os.close(fd)
+    _remove_quietly(tmp)
+
+
 def atomic_write_bytes(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` atomically (:func:`atomic_path`)."""
     with atomic_path(path) as tmp:

@@ -26,6 +26,7 @@ import numpy as np
 
 from diffhair import stop
 from diffhair.camera import head_camera
+from diffhair.io import check_writable_folder
 from diffhair.model import to_style
 from diffhair.runtime import CompileClock, peak_memory_mb
 from diffhair.render.pipeline import Renderer, RenderConfig, Sharpness, _larger, overflow
@@ -88,6 +89,7 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
     out = Path(out)
     drawing = Path(drawing)
     options.check()
+    check_writable_folder(out)  # a fit that could not write its results is refused at once, creating nothing
     src = open_source(drawing, options.mode, options.head_box, options.hair_mask, list(options.hair_layers) or None,
                       ANALYSIS_SIDE, log)
     full = src.full_size

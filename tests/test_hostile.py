@@ -453,6 +453,37 @@ def test_unwritable_output_folders(tmp_path):
     assert blocker.read_text() == "not a folder"
 
 
+def test_an_output_that_cannot_be_written_is_refused_before_any_work(tmp_path, monkeypatch, capsys):
+    """A mistyped --out is said at once, not after a render, an animation or a fit's preparation
+    has run (which for a fit or an MP4 is minutes): the work itself is never started here."""
+    import diffhair.animate
+    import diffhair.fit.run
+    import diffhair.fit.source
+    import diffhair.model
+    import diffhair.style
+
+    def never(*args, **kwargs):
+        raise AssertionError("work started before the output was checked")
+
+    style = tmp_path / "s.json"
+    save_style(template("bob"), style)
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    for module, name in ((diffhair.model, "build"), (diffhair.animate, "build"), (diffhair.fit.run, "open_source"),
+                         (diffhair.fit.source, "open_source")):
+        monkeypatch.setattr(module, name, never)
+    cases = [["render", style, "--out", blocker / "x.png"], ["animate", style, "--out", blocker / "x.gif"],
+             ["fit", DRAWINGS / "bob.png", "--out", blocker / "sub" / "deeper"],
+             ["segment", DRAWINGS / "bob.png", "--out", tmp_path / "m.png", "--sheet", blocker / "s.png"]]
+    for args in cases:
+        code = main([str(a) for a in args])
+        _one_line_exit_2(code, capsys.readouterr().err.strip().splitlines(), f"{blocker} is not a folder")
+    monkeypatch.setattr(diffhair.style, "load_style", never)  # export reads the style first of its work
+    _one_line_exit_2(main(["export", str(style), "--out", str(tmp_path / "gone" / "x.glb")]),
+                     capsys.readouterr().err.strip().splitlines(), "does not exist")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file", "s.json"]  # nothing made on the way
+
+
 def test_read_only_output_folders(tmp_path):
     """A folder the user may not write to. Root writes anywhere, and CI runs as root: there the
     commands run without the capabilities that allow it, as a user's would."""
