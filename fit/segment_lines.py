@@ -21,6 +21,11 @@ FRAME = 2
 #: from its lines somewhere is not hair (the hair strips that run off the edges of the tuning
 #: drawings reach 0.08 to 0.19; the background pieces the edge's line cuts off, 0.2 to 0.6).
 LOCK = 0.22
+#: Below the cheeks and thicker than this (face widths) with hair across the line on its outer
+#: side: the background seen between a tail or lock and the neck, not hair. The thin regions
+#: there with hair outside them are front locks over back hair (0.06 to 0.11 in the tuning
+#: drawings); the gaps between a twin tail and the neck, 0.18 to 0.35.
+GAP = 0.14
 
 
 def _adjacent_pairs(labels: np.ndarray) -> np.ndarray:
@@ -85,7 +90,19 @@ def segment_lines(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray]:
     for a, b in pairs:
         neighbours[a].append(b)
         neighbours[b].append(a)
-    grown = hair & (share(band) > 0)
+    grown = _grow(hair & (share(band) > 0), hair, neighbours)
+    # Then what lies round the face among the hair: the neck, the ears (or a headset's cups) and
+    # the background seen between a tail and the neck. They are left out only now, once the hair
+    # has grown across them: hair goes on behind an ear cup, its lines cut there.
+    grown &= ~(_neck_and_ears(regions, labels, count, box) | _gaps_beside_the_neck(regions, labels, grown, ink, box))
+    mask = grown[regions]
+    # Lines and specks (hatching, gaps) go to the nearest region.
+    return _fill_from_regions(mask, (regions == 0) | (count[regions] < 2e-4 * h * w)), band
+
+
+def _grow(grown: np.ndarray, hair: np.ndarray, neighbours: list) -> np.ndarray:
+    """``grown`` spread over neighbouring ``hair`` regions (boolean arrays over the labels)."""
+    grown = grown.copy()
     todo = list(np.nonzero(grown)[0])
     while todo:
         a = todo.pop()
@@ -93,6 +110,64 @@ def segment_lines(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray]:
             if hair[b] and not grown[b]:
                 grown[b] = True
                 todo.append(b)
-    mask = grown[regions]
-    # Lines and specks (hatching, gaps) go to the nearest region.
-    return _fill_from_regions(mask, (regions == 0) | (count[regions] < 2e-4 * h * w)), band
+    return grown
+
+
+def _placed(regions, labels, box):
+    """Each region's centre, its top row and its greatest half-thickness, in face widths from
+    the face box's top centre."""
+    h, w = regions.shape
+    x0, y0, x1, y1 = box
+    f = x1 - x0
+    yy, xx = np.indices((h, w))
+    count = np.maximum(np.bincount(regions.ravel(), minlength=len(labels)), 1)
+    cy, cx = (np.bincount(regions.ravel(), c.ravel(), len(labels)) / count for c in (yy, xx))
+    top = ndimage.minimum(yy, regions, labels)
+    thick = ndimage.maximum(ndimage.distance_transform_edt(regions > 0), regions, labels)
+    return (cx - 0.5 * (x0 + x1)) / f, (cy - y0) / f, (np.asarray(top) - y0) / f, np.asarray(thick) / f
+
+
+def _neck_and_ears(regions, labels, count, box) -> np.ndarray:
+    """The neck (a small region on the face's centre line, from the chin down) and the ears
+    (small round regions beside the face, at its height): regions the lines enclose round the
+    face that hair seldom is."""
+    x0, y0, x1, y1 = box
+    f = x1 - x0
+    h, w = regions.shape
+    cx, cy, top, thick = _placed(regions, labels, box)
+    area = count / f**2
+    col = int(np.clip(0.5 * (x0 + x1), 0, w - 1))
+    under_chin = regions[int(np.clip(y1, 0, h - 1)):int(np.clip(y1 + 0.3 * f, 0, h)), col]
+    on_centre_line = np.isin(labels, under_chin)
+    neck = on_centre_line & (top > 0.7 * (y1 - y0) / f) & (area < 0.25)
+    ears = ((np.abs(cx) > 0.45) & (np.abs(cx) < 1.0) & (cy > 0.2) & (cy < 1.0) & (area < 0.2)
+            & (area < 5.5 * thick**2))  # round: a disc's area is 3.1 of its radius squared, a lock's 10 and more
+    return (neck | ears) & (labels > 0)
+
+
+def _gaps_beside_the_neck(regions, labels, grown, ink, box) -> np.ndarray:
+    """Grown regions below the cheeks, beside the face and thicker than a lock (:data:`GAP`),
+    with no strokes inside and hair across the line on their outer side nearly all the way
+    down: the background between a twin tail (or a lock) and the neck, which the tail closes
+    off into a region of its own."""
+    x0, y0, x1, y1 = box
+    f = x1 - x0
+    h, w = regions.shape
+    cx, cy, _, thick = _placed(regions, labels, box)
+    gaps = np.zeros(len(labels), bool)
+    reach = max(2, int(0.08 * f))  # across a line, a few pixels wide
+    for r in np.nonzero(grown & (cy > 0.6) & (np.abs(cx) > 0.35) & (thick > GAP))[0]:
+        m = regions == r
+        if (ndimage.binary_fill_holes(m) & ~m & ink).sum() > 0.005 * m.sum():
+            continue  # strokes inside (strand lines, hatching): hair
+        side = 1 if cx[r] > 0 else -1
+        ys, xs = np.nonzero(m)
+        rows = np.unique(ys)
+        edge = (ndimage.maximum if side > 0 else ndimage.minimum)(xs, ys, rows).astype(int)
+        outside = 0
+        for y, x in zip(rows, edge):
+            ahead = regions[y, np.clip(x + side * np.arange(1, reach + 1), 0, w - 1)]
+            hit = ahead[(ahead != 0) & (ahead != r)]
+            outside += bool(len(hit)) and bool(grown[hit[0]])
+        gaps[r] = outside > 0.7 * len(rows)
+    return gaps

@@ -83,19 +83,25 @@ def test_segments_generated_illustrations():
     (0, "lines", "the clothes' region beside twin tails"),
     (32, "lines", "twin tails whose lines run off the drawing's sides and bottom"),
     (1, "lines", "hatched twin tails off the drawing's bottom"),
+    (44, "lines", "the background between a twin tail and the neck"),
+    (38, "lines", "the neck, the ears and the gaps beside it under twin tails"),
+    (136, "lines", "long hair behind a headset's cups, its lines cut there"),
 ])
 def test_tells_hair_from_what_touches_it(seed, kind, what):
     """Each of these drawings lost its hair, or took something else for it, before the rules
-    that tell them apart (0.42, 0.19, 0.56, 0.69, 0.33, 0.38 and 0.43 IoU then)."""
+    that tell them apart (0.42, 0.19, 0.56, 0.69, 0.33, 0.38, 0.43, 0.57, 0.57 IoU then, and
+    0.70 for the headset's when its cups first went and the hair behind them with them); the
+    line drawings of seeds 0, 32 and 1 scored 0.63, 0.75 and 0.76 before the rules for what
+    lies round the face among the hair (segment_lines: the neck, the ears, the gaps)."""
     d = generate(seed, 512, kind)
-    assert iou(segment(d.rgb, d.face_box, kind).hair, d.hair) > (0.75 if kind == "color" else 0.55), what
+    assert iou(segment(d.rgb, d.face_box, kind).hair, d.hair) > (0.75 if kind == "color" else 0.85), what
 
 
 @pytest.mark.slow
 def test_segments_generated_line_art():
     scores = [iou(segment(d.rgb, d.face_box, "lines").hair, d.hair)
               for d in (generate(s, 384, "lines") for s in (0, 2, 5))]
-    assert np.mean(scores) > 0.6, scores
+    assert np.mean(scores) > 0.88, scores  # 0.93 (0.80 before the rules round the face)
 
 
 def test_finds_the_face_from_its_eyes():
