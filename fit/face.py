@@ -106,8 +106,9 @@ def _eyes(region: np.ndarray, gap: int, width: int, ink: np.ndarray | None = Non
     holes = ndimage.binary_opening(holes, morphology.disk(min(gap, 3)))
     lab, m = ndimage.label(holes)
     sizes = np.bincount(lab.ravel(), minlength=m + 1)
-    # Eyes are holes of a few hundredths of the face, not the specks of a texture.
-    keep = (sizes > 1e-3 * filled.sum()) & (sizes < 0.12 * filled.sum())
+    # Eyes are holes of a few hundredths of the face, not the specks of a texture; round glasses'
+    # lenses, holes with the eyes inside, reach over an eighth of it each.
+    keep = (sizes > 1e-3 * filled.sum()) & (sizes < 0.2 * filled.sum())
     keep[0] = False
     found = _eye_pair(keep[lab], width, ink)
     if found is None:
@@ -134,7 +135,9 @@ def find_face(rgb: np.ndarray, mode: str = "color") -> Face | None:
         border[np.unique(edge)] += 1
     small = max(2, round(0.006 * max(h, w)))
     best = None
-    for r in np.argsort(area[1:])[::-1][:6] + 1:
+    # The largest regions, a dozen of them: in line art twin tails, ribbons and collars cut the
+    # drawing into many, and the face can be the seventh.
+    for r in np.argsort(area[1:])[::-1][:12] + 1:
         # A face is a region of some size that is not the background (round three sides or more).
         if area[r] < MIN_FACE_SHARE * h * w or area[r] > 0.4 * h * w or border[r] >= 3:
             continue

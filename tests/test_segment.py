@@ -124,6 +124,18 @@ def test_finds_the_face_of_line_art_whose_eyes_are_open_rings():
     assert find_face(_rgb(DRAWINGS / "bob.lines.png"), "lines") is None
 
 
+def test_finds_the_face_of_line_art_behind_glasses_and_among_many_regions():
+    """Round glasses whose lenses are over an eighth of the face each (seeds 8 and 20, the
+    latter tilted by 19 degrees), and a face that is not among the drawing's six largest
+    regions (seed 15: twin tails, a ribbon and a collar cut the rest into many): no face was
+    found in any of them before."""
+    for seed in (8, 15, 20):
+        d = generate(seed, 512, "lines")
+        face = find_face(d.rgb, "lines")
+        assert face is not None and box_iou(face.box, d.face_box) > 0.8, seed
+        assert abs(face.tilt_deg - d.traits["tilt_deg"]) < 3
+
+
 def _line_face(eye_radius: float, pupils: bool) -> np.ndarray:
     """Line art of a face: its outline, two eye rings, with or without a pupil in each."""
     from skimage.draw import disk, ellipse_perimeter
