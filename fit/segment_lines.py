@@ -8,6 +8,8 @@ thin lines break and regions run together.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from scipy import ndimage
 from skimage import color, filters, morphology, segmentation
@@ -78,7 +80,8 @@ def segment_lines(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray]:
     # is one region with side locks running off the bottom is thick and goes too (it went with the
     # background before the edge was a line).
     labels = np.arange(n + 1)
-    thick = ndimage.maximum(ndimage.distance_transform_edt(regions > 0), regions, labels) > LOCK * (x1 - x0)
+    place = _placed(regions, labels, count, box)
+    thick = place.thick > LOCK
     low = ndimage.minimum(np.broadcast_to(np.arange(h)[:, None], (h, w)), regions, labels) >= y1
     off_edge = np.bincount(regions[ndimage.binary_dilation(frame) & ~frame].ravel(), minlength=n + 1) > 0
     hair = ~((labels == on_rim.argmax()) | in_face | (share(below_face(box, (h, w))) > 0.5)
@@ -94,7 +97,7 @@ def segment_lines(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray]:
     # Then what lies round the face among the hair: the neck, the ears (or a headset's cups) and
     # the background seen between a tail and the neck. They are left out only now, once the hair
     # has grown across them: hair goes on behind an ear cup, its lines cut there.
-    grown &= ~(_neck_and_ears(regions, labels, count, box) | _gaps_beside_the_neck(regions, labels, grown, ink, box))
+    grown &= ~(_neck_and_ears(regions, labels, place, box) | _gaps_beside_the_neck(regions, grown, ink, place, box))
     mask = grown[regions]
     # Lines and specks (hatching, gaps) go to the nearest region.
     return _fill_from_regions(mask, (regions == 0) | (count[regions] < 2e-4 * h * w)), band
@@ -113,54 +116,57 @@ def _grow(grown: np.ndarray, hair: np.ndarray, neighbours: list) -> np.ndarray:
     return grown
 
 
-def _placed(regions, labels, box):
-    """Each region's centre, its top row and its greatest half-thickness, in face widths from
-    the face box's top centre."""
+class _Placed(NamedTuple):
+    """Each region's centre (cx, cy), its top row and greatest half-thickness, and its area, in
+    face widths (squared for the area) from the face box's top centre."""
+    cx: np.ndarray
+    cy: np.ndarray
+    top: np.ndarray
+    thick: np.ndarray
+    area: np.ndarray
+
+
+def _placed(regions, labels, count, box) -> _Placed:
     h, w = regions.shape
     x0, y0, x1, y1 = box
     f = x1 - x0
     yy, xx = np.indices((h, w))
-    count = np.maximum(np.bincount(regions.ravel(), minlength=len(labels)), 1)
-    cy, cx = (np.bincount(regions.ravel(), c.ravel(), len(labels)) / count for c in (yy, xx))
-    top = ndimage.minimum(yy, regions, labels)
-    thick = ndimage.maximum(ndimage.distance_transform_edt(regions > 0), regions, labels)
-    return (cx - 0.5 * (x0 + x1)) / f, (cy - y0) / f, (np.asarray(top) - y0) / f, np.asarray(thick) / f
+    cy, cx = (np.bincount(regions.ravel(), c.ravel(), len(labels)) / np.maximum(count, 1) for c in (yy, xx))
+    top = np.asarray(ndimage.minimum(yy, regions, labels))
+    thick = np.asarray(ndimage.maximum(ndimage.distance_transform_edt(regions > 0), regions, labels))
+    return _Placed((cx - 0.5 * (x0 + x1)) / f, (cy - y0) / f, (top - y0) / f, thick / f, count / f**2)
 
 
-def _neck_and_ears(regions, labels, count, box) -> np.ndarray:
+def _neck_and_ears(regions, labels, p: _Placed, box) -> np.ndarray:
     """The neck (a small region on the face's centre line, from the chin down) and the ears
     (small round regions beside the face, at its height): regions the lines enclose round the
     face that hair seldom is."""
     x0, y0, x1, y1 = box
     f = x1 - x0
     h, w = regions.shape
-    cx, cy, top, thick = _placed(regions, labels, box)
-    area = count / f**2
     col = int(np.clip(0.5 * (x0 + x1), 0, w - 1))
     under_chin = regions[int(np.clip(y1, 0, h - 1)):int(np.clip(y1 + 0.3 * f, 0, h)), col]
-    on_centre_line = np.isin(labels, under_chin)
-    neck = on_centre_line & (top > 0.7 * (y1 - y0) / f) & (area < 0.25)
-    ears = ((np.abs(cx) > 0.45) & (np.abs(cx) < 1.0) & (cy > 0.2) & (cy < 1.0) & (area < 0.2)
-            & (area < 5.5 * thick**2))  # round: a disc's area is 3.1 of its radius squared, a lock's 10 and more
+    # Its top below seven tenths of the face box: the fringe and locks start above.
+    neck = np.isin(labels, under_chin) & (p.top > 0.7 * (y1 - y0) / f) & (p.area < 0.25)
+    ears = ((np.abs(p.cx) > 0.45) & (np.abs(p.cx) < 1.0) & (p.cy > 0.2) & (p.cy < 1.0) & (p.area < 0.2)
+            & (p.area < 5.5 * p.thick**2))  # round: a disc's area is 3.1 of its radius squared, a lock's 10 and more
     return (neck | ears) & (labels > 0)
 
 
-def _gaps_beside_the_neck(regions, labels, grown, ink, box) -> np.ndarray:
+def _gaps_beside_the_neck(regions, grown, ink, p: _Placed, box) -> np.ndarray:
     """Grown regions below the cheeks, beside the face and thicker than a lock (:data:`GAP`),
     with no strokes inside and hair across the line on their outer side nearly all the way
     down: the background between a twin tail (or a lock) and the neck, which the tail closes
     off into a region of its own."""
-    x0, y0, x1, y1 = box
-    f = x1 - x0
-    h, w = regions.shape
-    cx, cy, _, thick = _placed(regions, labels, box)
-    gaps = np.zeros(len(labels), bool)
+    f = box[2] - box[0]
+    w = regions.shape[1]
+    gaps = np.zeros(len(grown), bool)
     reach = max(2, int(0.08 * f))  # across a line, a few pixels wide
-    for r in np.nonzero(grown & (cy > 0.6) & (np.abs(cx) > 0.35) & (thick > GAP))[0]:
+    for r in np.nonzero(grown & (p.cy > 0.6) & (np.abs(p.cx) > 0.35) & (p.thick > GAP))[0]:
         m = regions == r
         if (ndimage.binary_fill_holes(m) & ~m & ink).sum() > 0.005 * m.sum():
             continue  # strokes inside (strand lines, hatching): hair
-        side = 1 if cx[r] > 0 else -1
+        side = 1 if p.cx[r] > 0 else -1
         ys, xs = np.nonzero(m)
         rows = np.unique(ys)
         edge = (ndimage.maximum if side > 0 else ndimage.minimum)(xs, ys, rows).astype(int)
