@@ -40,8 +40,8 @@ def _adjacent_pairs(labels: np.ndarray) -> np.ndarray:
 
 def segment_lines(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray]:
     """The hair mask of line art (float RGB, the face box in pixels) and the seed band: the
-    regions the lines enclose (gaps of a pixel closed, the drawing's sides and bottom closed as a
-    line), grown from those in the band over neighbouring regions (across a line), except the
+    regions the lines enclose (gaps of a pixel closed, the drawing's edges closed as a line),
+    grown from those in the band over neighbouring regions (across a line), except the
     background (the region most on the border, and what the edge cuts off of it), the face and
     what it encloses (eyes, mouth), the body, and specks."""
     h, w = rgb.shape[:2]
@@ -49,13 +49,14 @@ def segment_lines(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray]:
     band = seed_band(box, (h, w))
     if lum.max() - lum.min() < 0.1 or min(h, w) <= 2 * FRAME + 1:  # blank, or too small to hold a region
         return np.zeros((h, w), bool), band
-    # The image's sides and bottom are lines too: hair running off the drawing there (a twin
-    # tail, a lock) is closed at the edge, not joined to the background along it where its
-    # lines stop short of the edge. Not the top: spikes run off it, and so do the gaps between
-    # them, which a line there would close into regions of their own.
-    frame = np.zeros((h, w), bool)
-    frame[-FRAME:] = True
-    frame[:, :FRAME] = frame[:, -FRAME:] = True
+    # The image's edges are lines too: hair running off the drawing (a twin tail, a lock, spikes,
+    # a crown cut by the top) is closed at the edge, not joined to the background along it
+    # where its lines stop short of the edge.
+    sides = np.zeros((h, w), bool)  # and the bottom
+    sides[-FRAME:] = True
+    sides[:, :FRAME] = sides[:, -FRAME:] = True
+    frame = sides.copy()
+    frame[:FRAME] = True
     ink = ndimage.binary_closing((lum < filters.threshold_otsu(lum)) | frame, structure=morphology.disk(1)) | frame
     regions, n = ndimage.label(~ink)
     count = np.bincount(regions.ravel(), minlength=n + 1).astype(float)
@@ -64,7 +65,7 @@ def segment_lines(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray]:
         return np.bincount(regions[where].ravel(), minlength=n + 1) / np.maximum(count, 1)
 
     rim = np.zeros((h, w), bool)
-    rim[0] = rim[-FRAME - 1] = rim[:, FRAME] = rim[:, -FRAME - 1] = True
+    rim[-FRAME - 1] = rim[:, FRAME] = rim[:, -FRAME - 1] = True  # not the top: a crown cut by it is no background
     on_rim = np.bincount(regions[rim].ravel(), minlength=n + 1)
     on_rim[0] = 0
     x0, y0, x1, y1 = box
@@ -83,8 +84,13 @@ def segment_lines(rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray]:
     place = _placed(regions, labels, count, box)
     thick = place.thick > LOCK
     low = ndimage.minimum(np.broadcast_to(np.arange(h)[:, None], (h, w)), regions, labels) >= y1
-    off_edge = np.bincount(regions[ndimage.binary_dilation(frame) & ~frame].ravel(), minlength=n + 1) > 0
-    hair = ~((labels == on_rim.argmax()) | in_face | (share(below_face(box, (h, w))) > 0.5)
+    off_edge = np.bincount(regions[ndimage.binary_dilation(sides) & ~frame].ravel(), minlength=n + 1) > 0
+    # Off the top: spikes and a crown narrow towards the edge; the gaps between spikes (and the
+    # background between a crown and the sides) widen towards it, their widest row the top one.
+    widths = np.bincount((regions * h + np.arange(h)[:, None]).ravel(), minlength=(n + 1) * h).reshape(n + 1, h)
+    widening = widths[:, FRAME] >= 0.95 * np.maximum(widths.max(axis=1), 1)
+    widening[0] = False
+    hair = ~((labels == on_rim.argmax()) | in_face | widening | (share(below_face(box, (h, w))) > 0.5)
              | worn | (off_edge & (low | thick)) | (count < 2e-4 * h * w) | (count > 0.4 * h * w))
     hair[0] = False
     # Regions across a line from each other are neighbours.

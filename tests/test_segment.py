@@ -97,6 +97,21 @@ def test_tells_hair_from_what_touches_it(seed, kind, what):
     assert iou(segment(d.rgb, d.face_box, kind).hair, d.hair) > (0.75 if kind == "color" else 0.85), what
 
 
+@pytest.mark.parametrize("name, box", [("bob", (151, 145, 361, 355)), ("long", (161, 120, 351, 310)),
+                                       ("swept", (150, 140, 330, 320))])
+def test_line_art_hair_cut_by_the_top_edge_is_kept(name, box):
+    """A close crop (a TV frame, a panel) cuts the crown at the drawing's top: its outline then
+    stops at the edge, and before the edge was closed as a line the crown ran into the
+    background there and went with it (IoU 0.45, 0.00 and 0.00 for these crops, 0.28 for the
+    long hair cut at its very top)."""
+    rgb, truth = _rgb(DRAWINGS / f"{name}.lines.png"), _truth(name)
+    x0, y0, x1, y1 = box
+    for cut in (0, int(0.15 * (y1 - y0))):  # at the hair's top, and a crop into the crown
+        c = int(np.nonzero(truth.any(axis=1))[0][0]) + cut
+        got = segment(rgb[c:], (x0, y0 - c, x1, y1 - c), "lines").hair
+        assert iou(got, truth[c:]) > 0.95, (name, cut)
+
+
 @pytest.mark.slow
 def test_segments_generated_line_art():
     scores = [iou(segment(d.rgb, d.face_box, "lines").hair, d.hair)
