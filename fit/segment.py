@@ -42,11 +42,14 @@ MODEL_SHARE = 0.12
 #: from and within MODEL of a hair colour (CIELAB, lightness weighted by L_WEIGHT: shading
 #: changes lightness, a different thing changes hue or chroma).
 STEP, MODEL, L_WEIGHT = 14.0, 22.0, 0.45
-#: Hair cut off by an accessory is taken across a gap of up to this share of the face's width.
-JUMP = 0.1
+#: Hair cut off by an accessory is taken across a gap of up to JUMP of the face's width, and of
+#: up to FAR_JUMP (a headset's ear cup) where it is of the hair's own colour, above the chin and
+#: outside the face box.
+JUMP, FAR_JUMP = 0.1, 0.35
 ROUNDS = 1
-#: Below the face (``portrait.below_face``) only colours this close to one of the hair's count as hair.
-BODY_MATCH = 6.0
+#: A colour this close to one of the hair's (not to its shades) is the hair's own: below the face
+#: (``portrait.below_face``) only those count as hair.
+OWN_COLOUR = 6.0
 #: Where the palette's hair and the grown hair overlap by this IoU, the drawing is flat cel and
 #: the palette's (exact at the lines) is taken.
 AGREE = 0.85
@@ -206,30 +209,40 @@ def _segment_color(rgb: np.ndarray, box):
     at_chest, under_chin = share(chest(box, shape)) > 0.3, share(below_chin(box, shape))
     at_lower_face, in_face_box = share(lower_face(box, shape)) > 0.5, share(face_box(box, shape))
 
+    def own_colour(classes):
+        return class_distance(mean, classes["hair"], shaded=False) < OWN_COLOUR
+
     def grown(classes):
         # Below the face only the hair's own colours (hair behind the neck), not its shades: a
         # dark collar is a shade of black hair.
-        own_colour = class_distance(mean, classes["hair"], shaded=False) < BODY_MATCH
-        classes["allowed"] = off_body | own_colour
+        classes["allowed"] = off_body | own_colour(classes)
         hair = grow(mean, pairs, on_line, seeds, classes)
-        gap = max(2, round(JUMP * (box[2] - box[0])))
+        f = box[2] - box[0]
+        gap, far_gap = max(2, round(JUMP * f)), max(2, round(FAR_JUMP * f))
         for _ in range(ROUNDS):
-            # The hair's colours as grown so far (shades the band did not show), and hair an
-            # accessory (a headset, a ribbon) cuts off: hair-coloured regions just across a gap.
+            # The hair's colours as grown so far (shades the band did not show, the shadow of
+            # the hair behind the neck), and hair an accessory (a headset, a ribbon) cuts off:
+            # hair-coloured regions just across a gap, and ones of its own colour further on
+            # (not the eyes, not the clothes).
             more = main_colours(clean[hair[labels] & ~strokes], MODEL_SHARE / 2)
             classes["hair"] = np.concatenate([classes["hair"], more])
-            near = ndimage.binary_dilation(hair[labels], iterations=gap)
-            hair = grow(mean, pairs, on_line, hair | (share(near) > 0), classes)
+            own = own_colour(classes)
+            classes["allowed"] = off_body | own
+            near = share(ndimage.binary_dilation(hair[labels], iterations=gap)) > 0
+            far = share(ndimage.binary_dilation(hair[labels], iterations=far_gap)) > 0
+            far &= own & (under_chin < 0.5) & (in_face_box < 0.5)
+            hair = grow(mean, pairs, on_line, hair | near | far, classes)
         # Enclosed by hair and of a hair colour: a highlight the growing stepped round (a clip,
         # a ribbon or a face framed by hair is not of a hair colour).
         holes = ndimage.binary_fill_holes(hair[labels]) & ~hair[labels]
         hair |= (share(holes) > 0.5) & hair_like(mean, classes) & classes["allowed"]
-        # The clothes: pieces that reach the chest and lie all but wholly below the chin. The
-        # face: pieces that reach the lower middle of the face and lie mostly in its box
-        # (hair of the skin's colour grows into it by small steps).
-        piece = pieces(pairs, on_line, mean, hair)
-        worn = not_hair(piece, count, at_chest, under_chin, 0.95)
-        face = not_hair(piece, count, at_lower_face, in_face_box, 0.6)
+        # The clothes: the drawing's pieces (not only the grown hair's: a collar the hair
+        # grew into at the shoulder need not have grown as far as the chest) that reach the
+        # chest and lie all but wholly below the chin. The face: the hair's pieces that reach
+        # the lower middle of the face and lie mostly in its box (hair of the skin's colour
+        # grows into it by small steps).
+        worn = hair & not_hair(pieces(pairs, on_line, mean, np.ones(n, bool)), count, at_chest, under_chin, 0.95)
+        face = not_hair(pieces(pairs, on_line, mean, hair), count, at_lower_face, in_face_box, 0.6)
         return hair & ~worn & ~face
 
     classes = colour_classes(clean, band & ~strokes, box)
