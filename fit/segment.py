@@ -10,8 +10,9 @@ learnt. From there the hair is grown over the drawing's regions:
     near one of the hair's colours up to its shading) -> holes of a hair colour filled
     (highlights) -> the grown hair cut into pieces along its lines and colour steps, and the
     pieces that are the clothes (at the chest, below the chin) or the face (at the lower face,
-    inside its box) taken out -> line pixels given to the nearest region, so boundaries fall
-    mid-line.
+    inside its box) taken out -> grown again where the hair runs on smoothly into a colour the
+    border taught as the background's (airbrushed tails darkening off the drawing) -> line
+    pixels given to the nearest region, so boundaries fall mid-line.
 
 Line art has no colours: ``segment_lines.py`` finds its hair from the regions the lines enclose.
 The places these priors read (the band, the chest, the border) are in ``portrait.py``.
@@ -60,8 +61,12 @@ EDGE = 6.0
 CUT = 3.0
 #: Grown hair on more than this share of the border ring is a background of the hair's shade.
 BORDER_HAIR = 0.6
-#: A shade of the hair's colours on less than this share of the border is hair running off it.
-SHADE_ON_BORDER = 0.1
+#: A border colour within RUN_OFF of the hair's colours (or of their shades, where it takes less
+#: than SHADE_ON_BORDER of the border) is hair running off the drawing, not the background.
+RUN_OFF, SHADE_ON_BORDER = 8.0, 0.1
+#: The grown hair runs on into a shade the border showed (``continued_shades``) where most of at
+#: least MEET superpixel pairs where they meet step by less than SMOOTH.
+SMOOTH, MEET = 5.0, 4
 
 
 @dataclass
@@ -129,8 +134,8 @@ def colour_classes(lab: np.ndarray, band: np.ndarray, box, border_hair: bool = T
         # its shades where they take only a little of the border (a lock's shadow band).
         nearest = np.argmin(np.linalg.norm(on_border[:, None] - back[None], axis=-1), axis=1)
         taken = np.bincount(nearest, minlength=len(back)) / len(on_border)
-        own = class_distance(back, hair, shaded=False) < 8.0
-        shade = (class_distance(back, hair) < 8.0) & (taken < SHADE_ON_BORDER)
+        own = class_distance(back, hair, shaded=False) < RUN_OFF
+        shade = (class_distance(back, hair) < RUN_OFF) & (taken < SHADE_ON_BORDER)
         back = back[~own & ~shade]
     return {"hair": hair, "face": face, "background": back}
 
@@ -245,8 +250,13 @@ def _segment_color(rgb: np.ndarray, box):
         face = not_hair(pieces(pairs, on_line, mean, hair), count, at_lower_face, in_face_box, 0.6)
         return hair & ~worn & ~face
 
-    classes = colour_classes(clean, band & ~strokes, box)
+    learnt = colour_classes(clean, band & ~strokes, box)
+    classes = dict(learnt)  # growing adds to the hair's colours
     hair = grown(classes)
+    continued = continued_shades(mean, pairs, on_line, hair, classes)
+    if continued.any():
+        classes = dict(learnt, background=learnt["background"][~continued])
+        hair = grown(classes)
     if hair[labels][border_ring(shape)].mean() > BORDER_HAIR:
         # Hair round most of the border is a background of a shade of the hair's colour (black
         # hair on a dark ground) that the background's colours left out as hair running off
@@ -254,6 +264,27 @@ def _segment_color(rgb: np.ndarray, box):
         classes = colour_classes(clean, band & ~strokes, box, border_hair=False)
         hair = grown(classes)
     return hair[labels], band, classes, classes["allowed"][labels]
+
+
+def continued_shades(mean, pairs, on_line, hair, classes) -> np.ndarray:
+    """Which background colours are hair after all: shades of the hair's colours (within
+    RUN_OFF) that the grown ``hair`` runs on into smoothly (by steps under SMOOTH, not across
+    a line) along most of the pairs where they meet (at least MEET). Airbrushed twin tails
+    darken towards the drawing's edges, so their shade takes much of the border and was
+    learnt as the background's; a background of a shade of the hair meets it at an outline
+    or a step."""
+    back = classes["background"]
+    out = np.zeros(len(back), bool)
+    if not len(back):
+        return out
+    d_back = np.linalg.norm(_weighted(mean)[:, None] - _weighted(back)[None], axis=-1)
+    nearest, d_hair, step = np.argmin(d_back, 1), class_distance(mean, classes["hair"]), pair_steps(mean, pairs)
+    for j in np.nonzero(class_distance(back, classes["hair"]) < RUN_OFF)[0]:
+        region = (nearest == j) & ~hair & (d_back[:, j] < d_hair)
+        meet = (hair[pairs[:, 0]] & region[pairs[:, 1]]) | (hair[pairs[:, 1]] & region[pairs[:, 0]])
+        if meet.sum() >= MEET:
+            out[j] = (meet & (step < SMOOTH) & (on_line <= 0.5)).sum() > 0.5 * meet.sum()
+    return out
 
 
 def pieces(pairs, on_line, mean, hair) -> np.ndarray:

@@ -80,6 +80,9 @@ def test_segments_generated_illustrations():
     (78, "color", "black hair on a dark ground"),
     (92, "color", "the shadow band of twin tails running off the drawing"),
     (55, "color", "hair of the skin's colour running into the face"),
+    (37, "color", "a dark collar that black hair falls over, and a headset"),
+    (15, "color", "hair below a headset's ear cup"),
+    (7, "color", "airbrushed twin tails darkening off the drawing's edges into a dark ground"),
     (0, "lines", "the clothes' region beside twin tails"),
     (32, "lines", "twin tails whose lines run off the drawing's sides and bottom"),
     (1, "lines", "hatched twin tails off the drawing's bottom"),
@@ -89,8 +92,9 @@ def test_segments_generated_illustrations():
 ])
 def test_tells_hair_from_what_touches_it(seed, kind, what):
     """Each of these drawings lost its hair, or took something else for it, before the rules
-    that tell them apart (0.42, 0.19, 0.56, 0.69, 0.33, 0.38, 0.43, 0.57, 0.57 IoU then, and
-    0.70 for the headset's when its cups first went and the hair behind them with them); the
+    that tell them apart (0.42, 0.19, 0.56, 0.69, 0.63, 0.74, 0.73, 0.33, 0.38, 0.43, 0.57, 0.57
+    IoU then, and 0.70 for the headset's when its cups first went and the hair behind them with
+    them); the
     line drawings of seeds 0, 32 and 1 scored 0.63, 0.75 and 0.76 before the rules for what
     lies round the face among the hair (segment_lines: the neck, the ears, the gaps)."""
     d = generate(seed, 512, kind)
