@@ -255,8 +255,12 @@ def _segment_color(rgb: np.ndarray, box):
     hair = grown(classes)
     continued = continued_shades(mean, pairs, on_line, hair, classes)
     if continued.any():
-        classes = dict(learnt, background=learnt["background"][~continued])
-        hair = grown(classes)
+        again = dict(learnt, background=learnt["background"][~continued])
+        more = grown(again)
+        # Hair runs off one side of the drawing, or the bottom; what runs off both sides at
+        # once is a band of the ground (a gradient of the hair's shade behind the head).
+        if not side_to_side(more & ~hair, labels, pairs, on_line):
+            classes, hair = again, more
     if hair[labels][border_ring(shape)].mean() > BORDER_HAIR:
         # Hair round most of the border is a background of a shade of the hair's colour (black
         # hair on a dark ground) that the background's colours left out as hair running off
@@ -285,6 +289,14 @@ def continued_shades(mean, pairs, on_line, hair, classes) -> np.ndarray:
         if meet.sum() >= MEET:
             out[j] = (meet & (step < SMOOTH) & (on_line <= 0.5)).sum() > 0.5 * meet.sum()
     return out
+
+
+def side_to_side(added: np.ndarray, labels: np.ndarray, pairs, on_line) -> bool:
+    """Whether a connected part of the superpixels ``added`` (not across a line) reaches both
+    the left and the right edge of the drawing."""
+    part = pieces(pairs, on_line, np.zeros((len(added), 3)), added)
+    left, right = np.unique(labels[:, 0]), np.unique(labels[:, -1])
+    return len(np.intersect1d(part[left][added[left]], part[right][added[right]])) > 0
 
 
 def pieces(pairs, on_line, mean, hair) -> np.ndarray:

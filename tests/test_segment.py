@@ -101,6 +101,30 @@ def test_tells_hair_from_what_touches_it(seed, kind, what):
     assert iou(segment(d.rgb, d.face_box, kind).hair, d.hair) > (0.75 if kind == "color" else 0.85), what
 
 
+def test_a_band_from_side_to_side_is_told_from_tails_off_one_side():
+    """What the hair would take from a shade of the ground: a band from the left edge to the
+    right one is the ground behind the head; tails off one side and the bottom are hair, and so
+    is a band broken by a drawn line."""
+    from diffhair.fit.segment import _superpixels, side_to_side
+
+    lab = np.zeros((64, 64, 3))
+    lab[..., 0] = 60.0
+    strokes = np.zeros((64, 64), bool)
+    strokes[:, 30:34] = True  # a vertical line down the middle
+    lab[strokes, 0] = 5.0
+    labels, mean, pairs, on_line = _superpixels(lab, strokes)
+    yy, xx = np.mgrid[:64, :64]
+
+    def added(where):
+        return np.bincount(labels[where], minlength=len(mean)) > 0.5 * np.bincount(labels.ravel())
+
+    band = (yy >= 20) & (yy < 30)
+    assert side_to_side(added(band), labels, pairs, np.zeros_like(on_line))
+    assert not side_to_side(added(band), labels, pairs, on_line)  # the line cuts it
+    tails = (xx < 12) | (yy > 52)
+    assert not side_to_side(added(tails & (xx < 30)), labels, pairs, np.zeros_like(on_line))
+
+
 @pytest.mark.parametrize("name, box", [("bob", (151, 145, 361, 355)), ("long", (161, 120, 351, 310)),
                                        ("swept", (150, 140, 330, 320))])
 def test_line_art_hair_cut_by_the_top_edge_is_kept(name, box):
