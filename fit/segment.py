@@ -256,11 +256,11 @@ def _segment_color(rgb: np.ndarray, box):
     continued = continued_shades(mean, pairs, on_line, hair, classes)
     if continued.any():
         again = dict(learnt, background=learnt["background"][~continued])
-        more = grown(again)
+        wider = grown(again)
         # Hair runs off one side of the drawing, or the bottom; what runs off both sides at
         # once is a band of the ground (a gradient of the hair's shade behind the head).
-        if not side_to_side(more & ~hair, labels, pairs, on_line):
-            classes, hair = again, more
+        if not side_to_side(wider & ~hair, labels, pairs, on_line):
+            classes, hair = again, wider
     if hair[labels][border_ring(shape)].mean() > BORDER_HAIR:
         # Hair round most of the border is a background of a shade of the hair's colour (black
         # hair on a dark ground) that the background's colours left out as hair running off
