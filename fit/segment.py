@@ -64,8 +64,9 @@ BORDER_HAIR = 0.6
 #: A border colour within RUN_OFF of the hair's colours (or of their shades, where it takes less
 #: than SHADE_ON_BORDER of the border) is hair running off the drawing, not the background.
 RUN_OFF, SHADE_ON_BORDER = 8.0, 0.1
-#: The grown hair runs on into a shade the border showed (``continued_shades``) where most of at
-#: least MEET superpixel pairs where they meet step by less than SMOOTH.
+#: The grown hair runs on into a shade the border showed (``continued_shades``) where they meet
+#: at MEET or more pairs of superpixels, and most of those pairs step by less than SMOOTH and
+#: are not across a line.
 SMOOTH, MEET = 5.0, 4
 
 
@@ -134,9 +135,9 @@ def colour_classes(lab: np.ndarray, band: np.ndarray, box, border_hair: bool = T
         # its shades where they take only a little of the border (a lock's shadow band).
         nearest = np.argmin(np.linalg.norm(on_border[:, None] - back[None], axis=-1), axis=1)
         taken = np.bincount(nearest, minlength=len(back)) / len(on_border)
-        own = class_distance(back, hair, shaded=False) < RUN_OFF
+        itself = class_distance(back, hair, shaded=False) < RUN_OFF
         shade = (class_distance(back, hair) < RUN_OFF) & (taken < SHADE_ON_BORDER)
-        back = back[~own & ~shade]
+        back = back[~itself & ~shade]
     return {"hair": hair, "face": face, "background": back}
 
 
@@ -255,12 +256,15 @@ def _segment_color(rgb: np.ndarray, box):
     hair = grown(classes)
     continued = continued_shades(mean, pairs, on_line, hair, classes)
     if continued.any():
-        again = dict(learnt, background=learnt["background"][~continued])
-        wider = grown(again)
-        # Hair runs off one side of the drawing, or the bottom; what runs off both sides at
-        # once is a band of the ground (a gradient of the hair's shade behind the head).
-        if not side_to_side(wider & ~hair, labels, pairs, on_line):
-            classes, hair = again, wider
+        # Grown afresh from the band's colours, with those shades no longer the background's.
+        run_on_classes = dict(learnt, background=learnt["background"][~continued])
+        run_on = grown(run_on_classes)
+        # Hair runs off one side of the drawing, or the bottom; what it would add that runs off
+        # both sides at once is a band of the ground (a gradient of the hair's shade behind the
+        # head). Only what it adds is looked at: hair running off both sides (long hair, twin
+        # tails) is not refused, and neither is a band the head cuts in two.
+        if not side_to_side(run_on & ~hair, labels, pairs, on_line):
+            classes, hair = run_on_classes, run_on
     if hair[labels][border_ring(shape)].mean() > BORDER_HAIR:
         # Hair round most of the border is a background of a shade of the hair's colour (black
         # hair on a dark ground) that the background's colours left out as hair running off

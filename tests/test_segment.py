@@ -93,12 +93,26 @@ def test_segments_generated_illustrations():
 def test_tells_hair_from_what_touches_it(seed, kind, what):
     """Each of these drawings lost its hair, or took something else for it, before the rules
     that tell them apart (0.42, 0.19, 0.56, 0.69, 0.63, 0.74, 0.73, 0.33, 0.38, 0.43, 0.57, 0.57
-    IoU then, and 0.70 for the headset's when its cups first went and the hair behind them with
-    them); the
+    IoU then, and 0.70 for seed 136 when its headset's cups first went and the hair behind them
+    with them); the
     line drawings of seeds 0, 32 and 1 scored 0.63, 0.75 and 0.76 before the rules for what
     lies round the face among the hair (segment_lines: the neck, the ears, the gaps)."""
     d = generate(seed, 512, kind)
     assert iou(segment(d.rgb, d.face_box, kind).hair, d.hair) > (0.75 if kind == "color" else 0.85), what
+
+
+@pytest.mark.slow
+def test_a_collar_and_a_band_of_the_ground_are_left_out():
+    """Seed 20: tilted twin tails grow into the near arm of a dark collar but not as far as the
+    chest, so the collar is left out as a piece of the whole drawing (0.76 IoU when only the
+    grown hair's pieces were looked at). Seed 187: white airbrushed hair on a grey gradient,
+    where running on into the ground's shade would take a band of it from side to side (extras
+    0.93 of the true hair's area then, 0.38 with the band refused)."""
+    d = generate(20, 512, "color")
+    assert iou(segment(d.rgb, d.face_box, "color").hair, d.hair) > 0.9
+    d = generate(187, 512, "color")
+    found = segment(d.rgb, d.face_box, "color").hair
+    assert (found & ~d.hair).sum() < 0.6 * d.hair.sum()
 
 
 def test_a_band_from_side_to_side_is_told_from_tails_off_one_side():
