@@ -214,6 +214,10 @@ def _segment_color(rgb: np.ndarray, box):
     off_body, seeds = share(below_face(box, shape)) < 0.5, share(band) > 0.5
     at_chest, under_chin = share(chest(box, shape)) > 0.3, share(below_chin(box, shape))
     at_lower_face, in_face_box = share(lower_face(box, shape)) > 0.5, share(face_box(box, shape))
+    # The clothes: the drawing's pieces (not only the grown hair's: a collar the hair grows into
+    # at the shoulder need not grow as far as the chest) that reach the chest and lie all but
+    # wholly below the chin. They do not depend on what grows, so they are found once.
+    clothes = not_hair(pieces(pairs, on_line, mean, np.ones(n, bool)), count, at_chest, under_chin, 0.95)
 
     def own_colour(classes):
         return class_distance(mean, classes["hair"], shaded=False) < OWN_COLOUR
@@ -242,14 +246,10 @@ def _segment_color(rgb: np.ndarray, box):
         # a ribbon or a face framed by hair is not of a hair colour).
         holes = ndimage.binary_fill_holes(hair[labels]) & ~hair[labels]
         hair |= (share(holes) > 0.5) & hair_like(mean, classes) & classes["allowed"]
-        # The clothes: the drawing's pieces (not only the grown hair's: a collar the hair
-        # grew into at the shoulder need not have grown as far as the chest) that reach the
-        # chest and lie all but wholly below the chin. The face: the hair's pieces that reach
-        # the lower middle of the face and lie mostly in its box (hair of the skin's colour
-        # grows into it by small steps).
-        worn = hair & not_hair(pieces(pairs, on_line, mean, np.ones(n, bool)), count, at_chest, under_chin, 0.95)
+        # The face: the hair's pieces that reach the lower middle of the face and lie mostly
+        # in its box (hair of the skin's colour grows into it by small steps).
         face = not_hair(pieces(pairs, on_line, mean, hair), count, at_lower_face, in_face_box, 0.6)
-        return hair & ~worn & ~face
+        return hair & ~clothes & ~face
 
     learnt = colour_classes(clean, band & ~strokes, box)
     classes = dict(learnt)  # growing adds to the hair's colours
