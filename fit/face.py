@@ -36,6 +36,11 @@ EYE_CLOSE, EYE_AREA, EYE_INK, EYE_RIM = 3, 0.03, 0.1, 2
 #: Colour drawings: at most this share of an eye's rim lies outside the face (where a closing cut
 #: it off the fringe).
 OPEN_RIM = 0.1
+#: Colour drawings whose eyes no closing cuts off the hair (a fringe spike's tip, or a side lock,
+#: runs into them): an eye is a round blob of no skin, at most EYE_RADIUS of the region's width
+#: in radius, and at least RING_SKIN of a circle RING_OUT times its radius round it is the face;
+#: its darkest tenth (a pupil, the lashes) is under EYE_DARK of the face's median lightness.
+EYE_RADIUS, RING_SKIN, RING_OUT, EYE_DARK = 0.12, 0.6, 1.5, 0.7
 
 
 @dataclass
@@ -85,6 +90,7 @@ def _eye_pair(holes: np.ndarray, width: float, ink: np.ndarray | None = None):
             ratio = min(area[i], area[j]) / max(area[i], area[j])
             if ratio < 0.33 or abs(dy) > 0.7 * abs(dx) or not (0.2 * width < apart < 0.8 * width):
                 continue
+
             if ink is not None and (min(area[i], area[j]) < EYE_AREA * apart ** 2
                                     or min(inked[i], inked[j]) < EYE_INK):
                 continue
@@ -136,6 +142,55 @@ def _eyes(region: np.ndarray, gap: int, width: int, ink: np.ndarray | None = Non
     return eyes, score, filled
 
 
+def _ringed_eyes(region: np.ndarray, width: int, lightness: np.ndarray):
+    """The eye pair of a colour drawing's region whose eyes run into the hair, as :func:`_eyes`
+    gives it (or None): each eye is the widest point of a blob of no skin (a peak of the
+    distance to the region), ringed mostly by the region where a spike's tip or a lock meeting
+    it takes only a sector of the ring; the hair's own mass and the spikes, attached to it along
+    their roots, are ringed by hair, and bits of it between them (a highlight) have no pupil.
+    The pair is two of about one radius, side by side. ``lightness`` is the drawing's, over the
+    region's box."""
+    pad = 2
+    inside = np.pad(region, pad)
+    dist = ndimage.distance_transform_edt(~inside)
+    peaks = (dist == ndimage.maximum_filter(dist, size=5)) & (dist >= 3) & (dist <= EYE_RADIUS * width)
+    angles = np.linspace(0.0, 2.0 * np.pi, 48, endpoint=False)
+    dark = EYE_DARK * float(np.median(lightness[region]))
+    blobs = []  # (y, x, radius), widest first, one per blob
+    for y, x in sorted(zip(*np.nonzero(peaks)), key=lambda p: -dist[p]):
+        r = float(dist[y, x])
+        ring = RING_OUT * r + 2.0
+        ry = np.clip(np.round(y + ring * np.sin(angles)).astype(int), 0, inside.shape[0] - 1)
+        rx = np.clip(np.round(x + ring * np.cos(angles)).astype(int), 0, inside.shape[1] - 1)
+        if inside[ry, rx].mean() < RING_SKIN or any(np.hypot(y - b[0], x - b[1]) <= b[2] for b in blobs):
+            continue
+        y, x, k = y - pad, x - pad, int(r)
+        y0, x0 = max(y - k, 0), max(x - k, 0)
+        near = lightness[y0:y + k + 1, x0:x + k + 1]
+        ys, xs = np.ogrid[y0:y0 + near.shape[0], x0:x0 + near.shape[1]]
+        eye = near[(ys - y) ** 2 + (xs - x) ** 2 <= r * r]
+        if eye.size and np.percentile(eye, 10) < dark:
+            blobs.append((y, x, r))
+    best, best_score = None, 0.0
+    for i, a in enumerate(blobs):
+        for b in blobs[i + 1:]:
+            dy, dx = b[0] - a[0], b[1] - a[1]
+            ratio = min(a[2], b[2]) / max(a[2], b[2])
+            if ratio < 0.6 or abs(dy) > 0.7 * abs(dx) or not (0.2 * width < np.hypot(dx, dy) < 0.8 * width):
+                continue
+            score = ratio * np.pi * min(a[2], b[2]) ** 2  # as _eye_pair's: an area, times the ratio
+            if score > best_score:
+                best, best_score = (np.array(a[:2], float), np.array(b[:2], float)), score
+    if best is None:
+        return None
+    eyes = tuple(sorted(best, key=lambda c: c[1]))
+    filled = ndimage.binary_fill_holes(region)
+    spacing = float(np.hypot(*(eyes[1] - eyes[0])))
+    if not 1.5 < filled.sum() / spacing ** 2 < 40:
+        return None
+    return eyes, best_score / width ** 2, filled
+
+
 def find_face(rgb: np.ndarray, mode: str = "color") -> Face | None:
     """The face of a drawing (float RGB), or None where no region has a pair of eyes."""
     h, w = rgb.shape[:2]
@@ -164,6 +219,8 @@ def find_face(rgb: np.ndarray, mode: str = "color") -> Face | None:
             found = _eyes(region, gap, width, ~skin[sl] if mode == "lines" else None)
             if found is not None:
                 break
+        if found is None and mode == "color":
+            found = _ringed_eyes(region, width, color.rgb2gray(rgb[sl]))
         if found is None:
             continue
         eyes, score, filled = found
