@@ -36,11 +36,14 @@ EYE_CLOSE, EYE_AREA, EYE_INK, EYE_RIM = 3, 0.03, 0.1, 2
 #: Colour drawings: at most this share of an eye's rim lies outside the face (where a closing cut
 #: it off the fringe).
 OPEN_RIM = 0.1
-#: Colour drawings whose eyes no closing cuts off the hair (a fringe spike's tip, or a side lock,
-#: runs into them): an eye is a round blob of no skin, at most EYE_RADIUS of the region's width
-#: in radius, and at least RING_SKIN of a circle RING_OUT times its radius round it is the face;
-#: its darkest tenth (a pupil, the lashes) is under EYE_DARK of the face's median lightness.
-EYE_RADIUS, RING_SKIN, RING_OUT, EYE_DARK = 0.12, 0.6, 1.5, 0.7
+#: Colour drawings whose eyes no closing cuts off the hair (a fringe spike's tip, a side lock or
+#: the arms of glasses run into them): an eye (or a lens round it) is a round blob of no skin, at
+#: most EYE_RADIUS of the region's width in radius, and at least RING_SKIN of a circle RING_OUT
+#: times its radius round it is the face; its darkest tenth (a pupil, the lashes) is under
+#: EYE_DARK of the face's median lightness. EDGE: the Sobel magnitude (of RGB in 0-1) of the
+#: colour edges that part a face from a ground of its colours.
+EYE_RADIUS, RING_SKIN, RING_OUT, EYE_DARK = 0.18, 0.5, 1.5, 0.7
+EDGE = 0.03
 
 
 @dataclass
@@ -191,6 +194,24 @@ def _ringed_eyes(region: np.ndarray, width: int, lightness: np.ndarray):
     return eyes, best_score / width ** 2, filled
 
 
+def _region_sizes(regions: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each labelled region's area, and whether it is the ground: round three sides of the
+    drawing or more, or too large for a face (label 0, no region, is neither)."""
+    area = np.bincount(regions.ravel(), minlength=n + 1)
+    sides = np.zeros(n + 1, int)
+    for edge in (regions[0], regions[-1], regions[:, 0], regions[:, -1]):
+        sides[np.unique(edge)] += 1
+    ground = (sides >= 3) | (area > 0.4 * regions.size)
+    ground[0] = False
+    return area, ground
+
+
+def _colour_edges(rgb: np.ndarray) -> np.ndarray:
+    """Pixels where the colour steps: the largest of the channels' Sobel magnitudes over EDGE."""
+    smooth = filters.gaussian(rgb, sigma=0.7, channel_axis=-1)
+    return np.max([filters.sobel(smooth[..., c]) for c in range(3)], axis=0) > EDGE
+
+
 def find_face(rgb: np.ndarray, mode: str = "color") -> Face | None:
     """The face of a drawing (float RGB), or None where no region has a pair of eyes."""
     h, w = rgb.shape[:2]
@@ -198,17 +219,20 @@ def find_face(rgb: np.ndarray, mode: str = "color") -> Face | None:
     regions, n = ndimage.label(skin)
     if n == 0:
         return None
-    area = np.bincount(regions.ravel(), minlength=n + 1)
-    border = np.zeros(n + 1, int)
-    for edge in (regions[0], regions[-1], regions[:, 0], regions[:, -1]):
-        border[np.unique(edge)] += 1
+    area, ground = _region_sizes(regions, n)
+    if mode == "color" and ground.any():
+        # A ground of the skin's colours runs into the face where no line parts them, but the
+        # colour still steps there: the ground's regions are cut along their colour edges.
+        skin &= ~(ground[regions] & _colour_edges(rgb))
+        regions, n = ndimage.label(skin)
+        area, ground = _region_sizes(regions, n)
     small = max(2, round(0.006 * max(h, w)))
     best = None
     # The largest regions, a dozen of them: in line art twin tails, ribbons and collars cut the
     # drawing into many, and the face can be the seventh.
     for r in np.argsort(area[1:])[::-1][:12] + 1:
-        # A face is a region of some size that is not the background (round three sides or more).
-        if area[r] < MIN_FACE_SHARE * h * w or area[r] > 0.4 * h * w or border[r] >= 3:
+        # A face is a region of some size that is not the ground.
+        if area[r] < MIN_FACE_SHARE * h * w or ground[r]:
             continue
         sl = ndimage.find_objects((regions == r).astype(int))[0]
         region = regions[sl] == r

@@ -202,6 +202,18 @@ def test_finds_the_face_whose_eyes_run_into_a_spike_or_a_lock():
     assert face is None or box_iou(face.box, d.face_box) > 0.6
 
 
+def test_finds_the_face_on_a_ground_of_its_colours_and_behind_glasses():
+    """Skin-coloured hair on a ground of the skin's colours (tuning seeds 149, 239 and 205), where
+    hair, face and ground are one region of skin colours round three sides: the ground's regions
+    are cut along their colour edges. Glasses whose arms run into the hair (205), and eyes that
+    both a spike and a side lock run into, half their ring hair (39, 233): none was found."""
+    for seed in (149, 239, 205, 39, 233):
+        d = generate(seed, 512, "color")
+        face = find_face(d.rgb)
+        assert face is not None and box_iou(face.box, d.face_box) > 0.7, seed
+        assert abs(face.tilt_deg - d.traits["tilt_deg"]) < 6
+
+
 def test_finds_the_face_of_line_art_whose_eyes_are_open_rings():
     """Eyes drawn as rings open at the bottom leave holes of ink only; closed, they are found."""
     for seed in (1, 2, 5):
