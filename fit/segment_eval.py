@@ -3,7 +3,8 @@
     python -m diffhair.fit.segment_eval 2000 2060 --kind color --sheet worst.png
 
 prints, per seed, the hair IoU with the true face box, the face box found without one (IoU with
-the true box) and the hair IoU from that found box, then means and minima; the sheet shows the
+the true box) and the hair IoU from that found box (from the default framing where none is
+found, as ``fit`` does), then means and minima; the sheet shows the
 worst drawings first. Seeds below 1000 are for tuning; 1000 to 1059 were a first held-out range,
 looked at once and since used to choose what to work on; 2000 and up are reported
 (docs/fitting.md: 2000-2059, and 4000-4059 run once before and after the change of
@@ -19,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from diffhair.camera import default_head_box
+
 from .drawings import generate
 from .face import find_face
 from .metrics import box_iou, iou
@@ -32,8 +35,9 @@ def evaluate(seed: int, kind: str, size: int = 512) -> dict:
     row = {"seed": seed, "iou": iou(given.hair, d.hair), "confidence": given.confidence,
            "face_iou": box_iou(face.box, d.face_box) if face else 0.0,
            "traits": d.traits}
-    row["iou_found_box"] = iou(segment(d.rgb, face.box, kind).hair, d.hair) if face else float("nan")
-    half = lambda box: None if box is None else tuple(v / 2 for v in box)  # noqa: E731
+    box = face.box if face else default_head_box(d.rgb.shape[1], d.rgb.shape[0])
+    row["iou_found_box"] = iou(segment(d.rgb, box, kind).hair, d.hair)
+    half = lambda b: None if b is None else tuple(v / 2 for v in b)  # noqa: E731
     row["_sheet"] = (d.rgb[::2, ::2], given.hair[::2, ::2], d.hair[::2, ::2], half(face.box if face else None),
                      half(d.face_box))  # half size: a hundred rows stay small
     return row
@@ -91,7 +95,8 @@ def main(argv=None) -> int:
     found = np.array([r["iou_found_box"] for r in rows])
     print(f"{a.kind} seeds {a.first}-{a.stop - 1}: hair IoU mean {ious.mean():.3f} min {ious.min():.3f} "
           f"({(ious < 0.75).sum()} below 0.75); face box IoU mean {faces.mean():.3f} min {faces.min():.3f} "
-          f"({(faces < 0.6).sum()} below 0.6); hair IoU from the found box mean {np.nanmean(found):.3f}")
+          f"({(faces < 0.6).sum()} below 0.6); hair IoU from the found box (else the default) mean {found.mean():.3f} "
+          f"({(found < 0.75).sum()} below 0.75)")
     if a.sheet:
         sheet(rows, a.sheet)
     if a.json:
