@@ -190,7 +190,7 @@ def test_finds_the_face_whose_eyes_run_into_a_spike_or_a_lock():
     """Eyes that a fringe spike's tip or a side lock runs into (tuning seeds 11, 13 and 98: no
     closing cuts them off the hair, and no face was found) are found as round blobs ringed by the
     face. A blob of skin-coloured hair ringed by it has no pupil, and is not an eye: seed 171,
-    where such a pair gave a box on the twin tails' roots (IoU 0.15; none is found now). The
+    where such a pair gives a box on the twin tails' roots (IoU 0.26; none is found now). The
     spike over part of an eye moves its centre: the tilt is off by up to 5 degrees (0.1 - 4.8)."""
     for seed in (11, 13, 98):
         d = generate(seed, 512, "color")
