@@ -214,16 +214,28 @@ def _colour_edges(rgb: np.ndarray) -> np.ndarray:
 
 def find_face(rgb: np.ndarray, mode: str = "color") -> Face | None:
     """The face of a drawing (float RGB), or None where no region has a pair of eyes."""
-    h, w = rgb.shape[:2]
     skin = _skin(rgb, mode)
+    if mode == "lines":
+        return _face_among(rgb, mode, skin)
+    edges = _colour_edges(rgb)
+    # Hair of the skin's colours drawn with no line between it and the face is one region with
+    # it, too wide for the eyes' spacing: where no face is found, every region is cut along the
+    # colour edges (not at first: that cuts faces along their shading, and lost 53 of the 227
+    # tuning faces).
+    return _face_among(rgb, mode, skin, edges) or _face_among(rgb, mode, skin & ~edges, edges)
+
+
+def _face_among(rgb: np.ndarray, mode: str, skin: np.ndarray, edges: np.ndarray | None = None) -> Face | None:
+    """The face of :func:`find_face` among the regions of ``skin``."""
+    h, w = rgb.shape[:2]
     regions, n = ndimage.label(skin)
     if n == 0:
         return None
     area, ground = _region_sizes(regions, n)
-    if mode == "color" and ground.any():
+    if edges is not None and ground.any():
         # A ground of the skin's colours runs into the face where no line parts them, but the
         # colour still steps there: the ground's regions are cut along their colour edges.
-        skin &= ~(ground[regions] & _colour_edges(rgb))
+        skin = skin & ~(ground[regions] & edges)
         regions, n = ndimage.label(skin)
         area, ground = _region_sizes(regions, n)
     small = max(2, round(0.006 * max(h, w)))

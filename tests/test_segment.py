@@ -190,16 +190,15 @@ def test_finds_the_face_whose_eyes_run_into_a_spike_or_a_lock():
     """Eyes that a fringe spike's tip or a side lock runs into (tuning seeds 11, 13 and 98: no
     closing cuts them off the hair, and no face was found) are found as round blobs ringed by the
     face. A blob of skin-coloured hair ringed by it has no pupil, and is not an eye: seed 171,
-    where such a pair gives a box on the twin tails' roots (IoU 0.26; none is found now). The
-    spike over part of an eye moves its centre: the tilt is off by up to 5 degrees (0.1 - 4.8)."""
-    for seed in (11, 13, 98):
+    where such a pair gives a box on the twin tails' roots (IoU 0.26). Its face, one region with
+    that hair (no line parts them), is found once the regions are cut along their colour edges,
+    which is tried where no face is found otherwise. The spike over part of an eye moves its
+    centre: the tilt is off by up to 5 degrees (0.1 - 4.8)."""
+    for seed in (11, 13, 98, 171):
         d = generate(seed, 512, "color")
         face = find_face(d.rgb)
         assert face is not None and box_iou(face.box, d.face_box) > 0.8, seed
         assert abs(face.tilt_deg - d.traits["tilt_deg"]) < 6
-    d = generate(171, 512, "color")
-    face = find_face(d.rgb)
-    assert face is None or box_iou(face.box, d.face_box) > 0.6
 
 
 def test_finds_the_face_on_a_ground_of_its_colours_and_behind_glasses():
