@@ -9,6 +9,12 @@ of eyes in it: two holes of about one size side by side. The eyes give the face'
 centre line and the row its width is read on; the chin is the lowest point of the region on the
 centre line. Where no region has eyes, there is no face to be found and the caller falls back to
 the default framing.
+
+Colour drawings add three things. An eye that the hair runs into (a spike's tip, a side lock,
+the arms of glasses) is no hole of the region: it is found as a round blob of no skin mostly
+ringed by the face, with a pupil in it. A ground of the skin's colours is one region with the
+face: it is cut along the drawing's colour edges. And where no face is found, every region is
+cut so, and looked at again (skin-coloured hair with no line round the face).
 """
 
 from __future__ import annotations
@@ -93,7 +99,6 @@ def _eye_pair(holes: np.ndarray, width: float, ink: np.ndarray | None = None):
             ratio = min(area[i], area[j]) / max(area[i], area[j])
             if ratio < 0.33 or abs(dy) > 0.7 * abs(dx) or not (0.2 * width < apart < 0.8 * width):
                 continue
-
             if ink is not None and (min(area[i], area[j]) < EYE_AREA * apart ** 2
                                     or min(inked[i], inked[j]) < EYE_INK):
                 continue
@@ -222,7 +227,7 @@ def find_face(rgb: np.ndarray, mode: str = "color") -> Face | None:
     # it, too wide for the eyes' spacing: where no face is found, every region is cut along the
     # colour edges (not at first: that cuts faces along their shading, and lost 53 of the 227
     # tuning faces).
-    return _face_among(rgb, mode, skin, edges) or _face_among(rgb, mode, skin & ~edges, edges)
+    return _face_among(rgb, mode, skin, edges) or _face_among(rgb, mode, skin & ~edges)
 
 
 def _face_among(rgb: np.ndarray, mode: str, skin: np.ndarray, edges: np.ndarray | None = None) -> Face | None:
