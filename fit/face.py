@@ -71,6 +71,19 @@ def _skin(rgb: np.ndarray, mode: str) -> np.ndarray:
     return (lab[..., 0] > 50) & (chroma > 4) & (chroma < 45) & (hue > 15) & (hue < 85)
 
 
+def _side_by_side(dy: float, dx: float, width: float) -> bool:
+    """Two eyes ``(dy, dx)`` apart: the line through them within 35 degrees of horizontal, apart
+    by a fifth to four fifths of the region's width."""
+    return abs(dy) <= 0.7 * abs(dx) and 0.2 * width < np.hypot(dx, dy) < 0.8 * width
+
+
+def _face_sized(filled: np.ndarray, eyes) -> bool:
+    """A face's area is a few times the square of its eyes' spacing (more with the neck, or
+    with hair of the skin's colour)."""
+    spacing = float(np.hypot(*(eyes[1] - eyes[0])))
+    return 1.5 < filled.sum() / spacing ** 2 < 40
+
+
 def _eye_pair(holes: np.ndarray, width: float, ink: np.ndarray | None = None):
     """The two holes most like a pair of eyes (similar areas, side by side: the line through them
     within 35 degrees of horizontal, apart by a fifth to four fifths of the region's width) and
@@ -97,7 +110,7 @@ def _eye_pair(holes: np.ndarray, width: float, ink: np.ndarray | None = None):
             dy, dx = centres[j] - centres[i]
             apart = np.hypot(dx, dy)
             ratio = min(area[i], area[j]) / max(area[i], area[j])
-            if ratio < 0.33 or abs(dy) > 0.7 * abs(dx) or not (0.2 * width < apart < 0.8 * width):
+            if ratio < 0.33 or not _side_by_side(dy, dx, width):
                 continue
             if ink is not None and (min(area[i], area[j]) < EYE_AREA * apart ** 2
                                     or min(inked[i], inked[j]) < EYE_INK):
@@ -142,12 +155,7 @@ def _eyes(region: np.ndarray, gap: int, width: int, ink: np.ndarray | None = Non
     if found is None:
         return None
     eyes, score = found
-    # A face's area is a few times the square of its eyes' spacing (more with the neck, or
-    # with hair of the skin's colour).
-    spacing = float(np.hypot(*(eyes[1] - eyes[0])))
-    if not 1.5 < filled.sum() / spacing ** 2 < 40:
-        return None
-    return eyes, score, filled
+    return (eyes, score, filled) if _face_sized(filled, eyes) else None
 
 
 def _ringed_eyes(region: np.ndarray, width: int, lightness: np.ndarray):
@@ -184,7 +192,7 @@ def _ringed_eyes(region: np.ndarray, width: int, lightness: np.ndarray):
         for b in blobs[i + 1:]:
             dy, dx = b[0] - a[0], b[1] - a[1]
             ratio = min(a[2], b[2]) / max(a[2], b[2])
-            if ratio < 0.6 or abs(dy) > 0.7 * abs(dx) or not (0.2 * width < np.hypot(dx, dy) < 0.8 * width):
+            if ratio < 0.6 or not _side_by_side(dy, dx, width):
                 continue
             score = ratio * np.pi * min(a[2], b[2]) ** 2  # as _eye_pair's: an area, times the ratio
             if score > best_score:
@@ -193,10 +201,7 @@ def _ringed_eyes(region: np.ndarray, width: int, lightness: np.ndarray):
         return None
     eyes = tuple(sorted(best, key=lambda c: c[1]))
     filled = ndimage.binary_fill_holes(region)
-    spacing = float(np.hypot(*(eyes[1] - eyes[0])))
-    if not 1.5 < filled.sum() / spacing ** 2 < 40:
-        return None
-    return eyes, best_score / width ** 2, filled
+    return (eyes, best_score / width ** 2, filled) if _face_sized(filled, eyes) else None
 
 
 def _region_sizes(regions: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
