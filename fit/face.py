@@ -10,6 +10,11 @@ centre line and the row its width is read on; the chin is the lowest point of th
 centre line. Where no region has eyes, there is no face to be found and the caller falls back to
 the default framing.
 
+Line art's eyes are often rings left open where the fringe's points meet them, or lenses the
+fringe touches, so no hole of the face: where no face is found, an eye is looked for as a blob
+that the ink encloses (rays from it meet ink on nearly every side) below which the face runs on
+to a chin.
+
 Colour drawings add three things. An eye that the hair runs into (a spike's tip, a side lock,
 the arms of glasses) is no hole of the region: it is found as a round blob of no skin mostly
 ringed by the face, with a pupil in it. A ground of the skin's colours is one region with the
@@ -39,6 +44,12 @@ GAP_STEPS = {"color": (1, 2), "lines": (1,)}
 #: least EYE_AREA times the square of the eyes' spacing, and at least EYE_INK of it, EYE_RIM
 #: pixels in from its rim, is ink (an iris, a pupil, a highlight's ring).
 EYE_CLOSE, EYE_AREA, EYE_INK, EYE_RIM = 3, 0.03, 0.1, 2
+#: Line art's last try, for eyes that are no hole of the face (rings open where the fringe's
+#: points meet them, lenses touching the fringe): an eye is a blob of no ink that at least
+#: ENCLOSED_RAYS of RAYS rays from each of its pixels leave within a reach, tried at these
+#: shares of the region's width, smallest first. The face runs on below such a pair to a chin,
+#: and at most ABOVE_EYES of it lies above them (pockets of the hair over the neck do neither).
+RAYS, ENCLOSED_RAYS, ENCLOSED_REACH, ABOVE_EYES = 16, 14, (0.1, 0.13, 0.16, 0.2), 0.45
 #: Colour drawings: at most this share of an eye's rim lies outside the face (where a closing cut
 #: it off the fringe).
 OPEN_RIM = 0.1
@@ -204,6 +215,62 @@ def _ringed_eyes(region: np.ndarray, width: int, lightness: np.ndarray):
     return (eyes, best_score / width ** 2, filled) if _face_sized(filled, eyes) else None
 
 
+def _ray_reach(ink: np.ndarray, reach: int) -> np.ndarray:
+    """How far each pixel's RAYS rays (evenly round it) run before they meet ink: (RAYS, H, W),
+    ``reach + 1`` where they meet none within ``reach`` pixels."""
+    h, w = ink.shape
+    pad = np.pad(ink, reach + 1)
+    out = np.full((RAYS, h, w), reach + 1, np.int16)
+    for k, angle in enumerate(np.linspace(0.0, 2.0 * np.pi, RAYS, endpoint=False)):
+        for d in range(reach, 0, -1):  # nearest last: it overwrites
+            y = reach + 1 + int(round(d * np.sin(angle)))
+            x = reach + 1 + int(round(d * np.cos(angle)))
+            out[k][pad[y:y + h, x:x + w]] = d
+    return out
+
+
+def _enclosed_eyes(region: np.ndarray, width: int, ink: np.ndarray):
+    """The eye pair of a line-art region as :func:`_eyes` gives it (or None), each eye a blob of
+    no ink (in the region or in a lens beside it) that ink encloses within a reach, tried from
+    small to large; the face must run on below the pair to a chin, and lie mostly below it."""
+    filled = ndimage.binary_fill_holes(region)
+    ys, xs = np.nonzero(filled)
+    rays = _ray_reach(ink, max(4, round(max(ENCLOSED_REACH) * width)))
+    for share in ENCLOSED_REACH:
+        enclosed = ((rays <= max(4, round(share * width))).sum(0) >= ENCLOSED_RAYS) & ~ink
+        blobs = ndimage.binary_opening(enclosed, morphology.disk(2))
+        labels, m = ndimage.label(blobs)
+        sizes = np.bincount(labels.ravel(), minlength=m + 1)
+        keep = (sizes > 1e-3 * filled.sum()) & (sizes < 0.2 * filled.sum())
+        keep[0] = False
+        found = _eye_pair(keep[labels], width)
+        if found is None:
+            continue
+        eyes, score = found
+        u, v, face_w = _eye_frame(ys, xs, *eyes)
+        if _chin(u, v, face_w) is not None and (v < 0).mean() <= ABOVE_EYES and _face_sized(filled, eyes):
+            return eyes, score, filled
+    return None
+
+
+def _eye_frame(ys, xs, left, right):
+    """Pixels ``ys, xs`` in the eyes' frame (u along the eye line, v down the centre line, the
+    origin between the eyes), and the face's width that the eyes' spacing gives."""
+    (ly, lx), (ry, rx) = left, right
+    tilt = np.arctan2(ry - ly, rx - lx)
+    dy, dx = ys - 0.5 * (ly + ry), xs - 0.5 * (lx + rx)
+    c, s = np.cos(tilt), np.sin(tilt)
+    return c * dx + s * dy, -s * dx + c * dy, float(np.hypot(ry - ly, rx - lx)) / EYE_SPACING
+
+
+def _chin(u, v, face_w) -> float | None:
+    """How far below the eyes the region ends on its centre line (the chin), or None where that
+    is no chin: the region runs on (the neck, with no line under the chin) or stops short."""
+    column = (np.abs(u) < 0.12 * face_w) & (v > 0)
+    chin = float(v[column].max()) if column.any() else 0.0
+    return chin if 0.3 * face_w < chin < 0.58 * face_w else None
+
+
 def _region_sizes(regions: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Each labelled region's area, and whether it is the ground: round three sides of the
     drawing or more, or too large for a face (label 0, no region, is neither)."""
@@ -226,7 +293,7 @@ def find_face(rgb: np.ndarray, mode: str = "color") -> Face | None:
     """The face of a drawing (float RGB), or None where no region has a pair of eyes."""
     skin = _skin(rgb, mode)
     if mode == "lines":
-        return _face_among(rgb, mode, skin)
+        return _face_among(rgb, mode, skin) or _face_among(rgb, mode, skin, enclosed=True)
     edges = _colour_edges(rgb)
     # Hair of the skin's colours drawn with no line between it and the face is one region with
     # it, too wide for the eyes' spacing: where no face is found, every region is cut along the
@@ -235,8 +302,10 @@ def find_face(rgb: np.ndarray, mode: str = "color") -> Face | None:
     return _face_among(rgb, mode, skin, edges) or _face_among(rgb, mode, skin & ~edges)
 
 
-def _face_among(rgb: np.ndarray, mode: str, skin: np.ndarray, edges: np.ndarray | None = None) -> Face | None:
-    """The face of :func:`find_face` among the regions of ``skin``."""
+def _face_among(rgb: np.ndarray, mode: str, skin: np.ndarray, edges: np.ndarray | None = None,
+                enclosed: bool = False) -> Face | None:
+    """The face of :func:`find_face` among the regions of ``skin`` (``enclosed``: line art's
+    last try, eyes as blobs the ink encloses)."""
     h, w = rgb.shape[:2]
     regions, n = ndimage.label(skin)
     if n == 0:
@@ -261,7 +330,9 @@ def _face_among(rgb: np.ndarray, mode: str, skin: np.ndarray, edges: np.ndarray 
         width = sl[1].stop - sl[1].start
         # An eye touching the fringe or a lock is not a hole of the region: a closing of a few
         # pixels, then of a few hundredths of the region's width, cuts it off.
-        for gap in sorted({small, *(max(small, round(k * GAP_SHARE * width)) for k in GAP_STEPS[mode])}):
+        found = _enclosed_eyes(region, width, ~skin[sl]) if enclosed else None
+        for gap in () if enclosed else sorted({small, *(max(small, round(k * GAP_SHARE * width))
+                                                        for k in GAP_STEPS[mode])}):
             found = _eyes(region, gap, width, ~skin[sl] if mode == "lines" else None)
             if found is not None:
                 break
@@ -279,23 +350,17 @@ def _face_among(rgb: np.ndarray, mode: str, skin: np.ndarray, edges: np.ndarray 
     (ly, lx), (ry, rx) = left, right
     tilt = float(np.arctan2(ry - ly, rx - lx))
     mid = 0.5 * (left + right)
-    # Face-aligned coordinates: u along the eye line, v down the centre line, origin between the eyes.
     ys, xs = np.nonzero(filled)
-    dy, dx = ys + offset[0] - mid[0], xs + offset[1] - mid[1]
-    c, s = np.cos(tilt), np.sin(tilt)
-    u, v = c * dx + s * dy, -s * dx + c * dy
-    spacing = float(np.hypot(ry - ly, rx - lx))
     # The width seen at the eyes is narrowed by hair over the cheeks and widened by ears (or by
     # skin-coloured hair): the eyes' spacing says more.
-    face_w = spacing / EYE_SPACING
+    u, v, face_w = _eye_frame(ys + offset[0], xs + offset[1], left, right)
     if face_w < 16:  # a pair of specks, not eyes
         return None
-    centre_u = 0.0
-    column = (np.abs(u - centre_u) < 0.12 * face_w) & (v > 0)
-    chin = float(v[column].max()) if column.any() else 0.0
-    if not (0.3 * face_w < chin < 0.58 * face_w):  # the neck runs on (no line under the chin)
+    chin = _chin(u, v, face_w)
+    if chin is None:
         chin = EYES_TO_CHIN * face_w
-    cu, cv = centre_u, chin - 0.5 * face_w
+    c, s = np.cos(tilt), np.sin(tilt)
+    cu, cv = 0.0, chin - 0.5 * face_w
     cx, cy = mid[1] + c * cu - s * cv, mid[0] + s * cu + c * cv
     # Kept square (the camera reads a square as a sphere): moved inside the drawing, or where the
     # face is larger than the drawing, the drawing's largest square.

@@ -235,6 +235,20 @@ def test_finds_the_face_of_line_art_behind_glasses_and_among_many_regions():
         assert abs(face.tilt_deg - d.traits["tilt_deg"]) < 3
 
 
+def test_finds_the_face_of_line_art_whose_eyes_are_no_hole_of_it():
+    """Eyes that are no hole of the face's region: rings the fringe's points meet, left open
+    (tuning seeds 14, 107 and 109, the last two tilted by 19 and 3 degrees), and lenses the
+    fringe touches (18, 39, 75, 116). They are found as blobs the ink encloses, where no face is
+    found otherwise: in none of these was one found before. Pockets of the hair between side
+    locks over the neck are enclosed too, but most of the face lies above them (seed 62: a box
+    of IoU 0.14 without that rule)."""
+    for seed in (14, 107, 109, 18, 39, 75, 116, 62):
+        d = generate(seed, 512, "lines")
+        face = find_face(d.rgb, "lines")
+        assert face is not None and box_iou(face.box, d.face_box) > 0.7, seed
+        assert abs(face.tilt_deg - d.traits["tilt_deg"]) < 3, seed
+
+
 def _line_face(eye_radius: float, pupils: bool) -> np.ndarray:
     """Line art of a face: its outline, two eye rings, with or without a pupil in each."""
     from skimage.draw import disk, ellipse_perimeter
@@ -252,7 +266,9 @@ def _line_face(eye_radius: float, pupils: bool) -> np.ndarray:
 
 def test_line_art_eyes_hold_an_iris_and_are_an_eyes_size():
     """What reads as eyes in line art: two rings holding a pupil, large for their spacing. Empty
-    rings (the gaps between fringe spikes) and rings far too small for their spacing are not."""
+    rings (the gaps between fringe spikes) and rings far too small for their spacing are not.
+    Nor are the empty rings taken by the last try (blobs the ink encloses): this face runs on
+    0.65 face widths below them (more than a chin) and has half of it above them."""
     face = find_face(_line_face(16, pupils=True), "lines")
     assert face is not None and abs(face.tilt_deg) < 1 and box_iou(face.box, (149, 151, 363, 363)) > 0.75, face
     assert find_face(_line_face(16, pupils=False), "lines") is None
