@@ -135,6 +135,16 @@ def _eye_pair(holes: np.ndarray, width: float, ink: np.ndarray | None = None):
     return (left, right), best_score / width ** 2
 
 
+def _eye_sized(labels: np.ndarray, m: int, filled: np.ndarray) -> np.ndarray:
+    """Which of the ``m`` labelled blobs are of an eye's size for the face ``filled`` (index 0,
+    no blob, is not): a few hundredths of it, not the specks of a texture; round glasses'
+    lenses, holes with the eyes inside, reach over an eighth of it each."""
+    sizes = np.bincount(labels.ravel(), minlength=m + 1)
+    keep = (sizes > 1e-3 * filled.sum()) & (sizes < 0.2 * filled.sum())
+    keep[0] = False
+    return keep
+
+
 def _eyes(region: np.ndarray, gap: int, width: int, ink: np.ndarray | None = None):
     """The eye pair of a region (see _eye_pair) with holes closed off by ``gap`` pixels, and the
     filled region; None where none is found or the region is not a face's size for those eyes."""
@@ -149,10 +159,7 @@ def _eyes(region: np.ndarray, gap: int, width: int, ink: np.ndarray | None = Non
     # Opened: the bridge of a pair of glasses does not join the eyes into one hole.
     holes = ndimage.binary_opening(holes, morphology.disk(min(gap, 3)))
     lab, m = ndimage.label(holes)
-    sizes = np.bincount(lab.ravel(), minlength=m + 1)
-    # Eyes are holes of a few hundredths of the face, not the specks of a texture; round glasses'
-    # lenses, holes with the eyes inside, reach over an eighth of it each.
-    keep = (sizes > 1e-3 * filled.sum()) & (sizes < 0.2 * filled.sum())
+    keep = _eye_sized(lab, m, filled)
     if ink is None:
         # A colour drawing's eye is ringed by the face. A closing wide enough to cut an eye off
         # the fringe also closes off the hair between the roots of fringe spikes, and those
@@ -161,7 +168,6 @@ def _eyes(region: np.ndarray, gap: int, width: int, ink: np.ndarray | None = Non
         near = ndimage.grey_dilation(lab, size=3)  # the hole each rim pixel lies beside
         outside = np.bincount(near[rim & ~filled], minlength=m + 1)
         keep &= outside <= OPEN_RIM * np.maximum(np.bincount(near[rim], minlength=m + 1), 1)
-    keep[0] = False
     found = _eye_pair(keep[lab], width, ink)
     if found is None:
         return None
@@ -240,10 +246,7 @@ def _enclosed_eyes(region: np.ndarray, width: int, ink: np.ndarray):
         enclosed = ((rays <= max(4, round(share * width))).sum(0) >= ENCLOSED_RAYS) & ~ink
         blobs = ndimage.binary_opening(enclosed, morphology.disk(2))
         labels, m = ndimage.label(blobs)
-        sizes = np.bincount(labels.ravel(), minlength=m + 1)
-        keep = (sizes > 1e-3 * filled.sum()) & (sizes < 0.2 * filled.sum())
-        keep[0] = False
-        found = _eye_pair(keep[labels], width)
+        found = _eye_pair(_eye_sized(labels, m, filled)[labels], width)
         if found is None:
             continue
         eyes, score = found
