@@ -15,9 +15,10 @@ fringe touches, so no hole of the face: where no face is found, an eye is looked
 that the ink encloses (rays from it meet ink on nearly every side) below which the face runs on
 to a chin.
 
-Colour drawings add three things. An eye that the hair runs into (a spike's tip, a side lock,
-the arms of glasses) is no hole of the region: it is found as a round blob of no skin mostly
-ringed by the face, with a pupil in it. A ground of the skin's colours is one region with the
+Colour drawings add four things. An eye holds a pupil (or lashes) darker than the face, which
+specks of a headband or of a wall's texture do not. An eye that the hair runs into (a spike's
+tip, a side lock, the arms of glasses) is no hole of the region: it is found as a round blob of
+no skin mostly ringed by the face, with a pupil in it. A ground of the skin's colours is one region with the
 face: it is cut along the drawing's colour edges. And where no face is found, every region is
 cut so, and looked at again (skin-coloured hair with no line round the face).
 """
@@ -57,7 +58,8 @@ OPEN_RIM = 0.1
 #: the arms of glasses run into them): an eye (or a lens round it) is a round blob of no skin, at
 #: most EYE_RADIUS of the region's width in radius, and at least RING_SKIN of a circle RING_OUT
 #: times its radius round it is the face; its darkest tenth (a pupil, the lashes) is under
-#: EYE_DARK of the face's median lightness. EDGE: the Sobel magnitude (of RGB in 0-1) of the
+#: EYE_DARK of the face's median lightness (so is an eye found as a hole: specks of a headband or a
+#: wall's texture are not). EDGE: the Sobel magnitude (of RGB in 0-1) of the
 #: colour edges that part a face from a ground of its colours.
 EYE_RADIUS, RING_SKIN, RING_OUT, EYE_DARK = 0.18, 0.5, 1.5, 0.7
 EDGE = 0.03
@@ -135,6 +137,13 @@ def _eye_pair(holes: np.ndarray, width: float, ink: np.ndarray | None = None):
     return (left, right), best_score / width ** 2
 
 
+def _holds_pupil(eye: np.ndarray, face_median: float) -> bool:
+    """Whether an eye's pixels (their lightness) hold a pupil or lashes: their darkest tenth is
+    under EYE_DARK of the face's median lightness. Specks of a headband or of a wall's texture,
+    and bits of skin-coloured hair, hold none."""
+    return eye.size > 0 and float(np.percentile(eye, 10)) < EYE_DARK * face_median
+
+
 def _eye_sized(labels: np.ndarray, m: int, filled: np.ndarray) -> np.ndarray:
     """Which of the ``m`` labelled blobs are of an eye's size for the face ``filled`` (index 0,
     no blob, is not): a few hundredths of it, not the specks of a texture; round glasses'
@@ -145,9 +154,12 @@ def _eye_sized(labels: np.ndarray, m: int, filled: np.ndarray) -> np.ndarray:
     return keep
 
 
-def _eyes(region: np.ndarray, gap: int, width: int, ink: np.ndarray | None = None):
+def _eyes(region: np.ndarray, gap: int, width: int, ink: np.ndarray | None = None,
+          lightness: np.ndarray | None = None):
     """The eye pair of a region (see _eye_pair) with holes closed off by ``gap`` pixels, and the
-    filled region; None where none is found or the region is not a face's size for those eyes."""
+    filled region; None where none is found or the region is not a face's size for those eyes.
+    In line art the ``ink`` says what an eye holds; in colour, the ``lightness`` over the region's
+    box (a colour drawing's eye holds a pupil, :func:`_holds_pupil`)."""
     pad = np.pad(region, gap)
     closed = ndimage.binary_closing(pad, morphology.disk(gap))[gap:-gap, gap:-gap]
     filled = ndimage.binary_fill_holes(closed | region)
@@ -168,6 +180,9 @@ def _eyes(region: np.ndarray, gap: int, width: int, ink: np.ndarray | None = Non
         near = ndimage.grey_dilation(lab, size=3)  # the hole each rim pixel lies beside
         outside = np.bincount(near[rim & ~filled], minlength=m + 1)
         keep &= outside <= OPEN_RIM * np.maximum(np.bincount(near[rim], minlength=m + 1), 1)
+        face_median = float(np.median(lightness[region]))
+        for i in np.nonzero(keep)[0]:
+            keep[i] = _holds_pupil(lightness[lab == i], face_median)
     found = _eye_pair(keep[lab], width, ink)
     if found is None:
         return None
@@ -188,7 +203,7 @@ def _ringed_eyes(region: np.ndarray, width: int, lightness: np.ndarray):
     dist = ndimage.distance_transform_edt(~inside)
     peaks = (dist == ndimage.maximum_filter(dist, size=5)) & (dist >= 3) & (dist <= EYE_RADIUS * width)
     angles = np.linspace(0.0, 2.0 * np.pi, 48, endpoint=False)
-    dark = EYE_DARK * float(np.median(lightness[region]))
+    face_median = float(np.median(lightness[region]))
     blobs = []  # (y, x, radius), widest first, one per blob
     for y, x in sorted(zip(*np.nonzero(peaks)), key=lambda p: -dist[p]):
         r = float(dist[y, x])
@@ -201,8 +216,7 @@ def _ringed_eyes(region: np.ndarray, width: int, lightness: np.ndarray):
         y0, x0 = max(y - k, 0), max(x - k, 0)
         near = lightness[y0:y + k + 1, x0:x + k + 1]
         ys, xs = np.ogrid[y0:y0 + near.shape[0], x0:x0 + near.shape[1]]
-        eye = near[(ys - y) ** 2 + (xs - x) ** 2 <= r * r]
-        if eye.size and np.percentile(eye, 10) < dark:
+        if _holds_pupil(near[(ys - y) ** 2 + (xs - x) ** 2 <= r * r], face_median):
             blobs.append((y, x, r))
     best, best_score = None, 0.0
     for i, a in enumerate(blobs):
@@ -333,14 +347,16 @@ def _face_among(rgb: np.ndarray, mode: str, skin: np.ndarray, edges: np.ndarray 
         width = sl[1].stop - sl[1].start
         # An eye touching the fringe or a lock is not a hole of the region: a closing of a few
         # pixels, then of a few hundredths of the region's width, cuts it off.
-        found = _enclosed_eyes(region, width, ~skin[sl]) if enclosed else None
+        ink, lightness = ~skin[sl], color.rgb2gray(rgb[sl])
+        found = _enclosed_eyes(region, width, ink) if enclosed else None
         for gap in () if enclosed else sorted({small, *(max(small, round(k * GAP_SHARE * width))
                                                         for k in GAP_STEPS[mode])}):
-            found = _eyes(region, gap, width, ~skin[sl] if mode == "lines" else None)
+            found = (_eyes(region, gap, width, ink) if mode == "lines"
+                     else _eyes(region, gap, width, lightness=lightness))
             if found is not None:
                 break
         if found is None and mode == "color":
-            found = _ringed_eyes(region, width, color.rgb2gray(rgb[sl]))
+            found = _ringed_eyes(region, width, lightness)
         if found is None:
             continue
         eyes, score, filled = found

@@ -213,6 +213,22 @@ def test_finds_the_face_on_a_ground_of_its_colours_and_behind_glasses():
         assert abs(face.tilt_deg - d.traits["tilt_deg"]) < 6
 
 
+def test_a_colour_drawings_eyes_hold_a_pupil():
+    """Holes of skin-coloured hair (the scallops of its highlight band, tuning seed 1) and specks
+    of a wall's texture (107, 125, 165) make pairs of holes too, and were taken for the eyes
+    (boxes of IoU 0.05 to 0.22): an eye holds a pupil darker than the face. A drawing whose only
+    pairs are such (tuning seed 184: a box of IoU 0.23 before) finds no face, rather than a
+    wrong one."""
+    for seed in (1, 107, 125, 165):
+        d = generate(seed, 512, "color")
+        face = find_face(d.rgb)
+        assert face is not None and box_iou(face.box, d.face_box) > 0.8, seed
+        assert abs(face.tilt_deg - d.traits["tilt_deg"]) < 3, seed
+    d = generate(184, 512, "color")
+    face = find_face(d.rgb)
+    assert face is None or box_iou(face.box, d.face_box) > 0.6
+
+
 def test_finds_the_face_of_line_art_whose_eyes_are_open_rings():
     """Eyes drawn as rings open at the bottom leave holes of ink only; closed, they are found."""
     for seed in (1, 2, 5):
