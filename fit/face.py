@@ -18,9 +18,9 @@ to a chin.
 Colour drawings add four things. An eye holds a pupil (or lashes) darker than the face, which
 specks of a headband or of a wall's texture do not. An eye that the hair runs into (a spike's
 tip, a side lock, the arms of glasses) is no hole of the region: it is found as a round blob of
-no skin mostly ringed by the face, with a pupil in it. A ground of the skin's colours is one region with the
-face: it is cut along the drawing's colour edges. And where no face is found, every region is
-cut so, and looked at again (skin-coloured hair with no line round the face).
+no skin mostly ringed by the face, with a pupil in it. A ground of the skin's colours is one
+region with the face: it is cut along the drawing's colour edges. And where no face is found,
+every region is cut so, and looked at again (skin-coloured hair with no line round the face).
 """
 
 from __future__ import annotations
@@ -58,9 +58,9 @@ OPEN_RIM = 0.1
 #: the arms of glasses run into them): an eye (or a lens round it) is a round blob of no skin, at
 #: most EYE_RADIUS of the region's width in radius, and at least RING_SKIN of a circle RING_OUT
 #: times its radius round it is the face; its darkest tenth (a pupil, the lashes) is under
-#: EYE_DARK of the face's median lightness (so is an eye found as a hole: specks of a headband or a
-#: wall's texture are not). EDGE: the Sobel magnitude (of RGB in 0-1) of the
-#: colour edges that part a face from a ground of its colours.
+#: EYE_DARK of the face's median lightness (so is an eye's found as a hole: specks of a headband
+#: or a wall's texture are not). EDGE: the Sobel magnitude (of RGB in 0-1) of the colour edges
+#: that part a face from a ground of its colours.
 EYE_RADIUS, RING_SKIN, RING_OUT, EYE_DARK = 0.18, 0.5, 1.5, 0.7
 EDGE = 0.03
 
@@ -265,7 +265,8 @@ def _enclosed_eyes(region: np.ndarray, width: int, ink: np.ndarray):
             continue
         eyes, score = found
         u, v, face_w = _eye_frame(ys, xs, *eyes)
-        if _chin(u, v, face_w) is not None and (v < 0).mean() <= ABOVE_EYES and _face_sized(filled, eyes):
+        below_to_a_chin = _chin(u, v, face_w) is not None and (v < 0).mean() <= ABOVE_EYES
+        if below_to_a_chin and _face_sized(filled, eyes):
             return eyes, score, filled
     return None
 
@@ -345,10 +346,10 @@ def _face_among(rgb: np.ndarray, mode: str, skin: np.ndarray, edges: np.ndarray 
         sl = ndimage.find_objects((regions == r).astype(int))[0]
         region = regions[sl] == r
         width = sl[1].stop - sl[1].start
-        # An eye touching the fringe or a lock is not a hole of the region: a closing of a few
-        # pixels, then of a few hundredths of the region's width, cuts it off.
         ink, lightness = ~skin[sl], color.rgb2gray(rgb[sl])
         found = _enclosed_eyes(region, width, ink) if enclosed else None
+        # An eye touching the fringe or a lock is not a hole of the region: a closing of a few
+        # pixels, then of a few hundredths of the region's width, cuts it off.
         for gap in () if enclosed else sorted({small, *(max(small, round(k * GAP_SHARE * width))
                                                         for k in GAP_STEPS[mode])}):
             found = (_eyes(region, gap, width, ink) if mode == "lines"
