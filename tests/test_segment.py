@@ -283,8 +283,8 @@ def _line_face(eye_radius: float, pupils: bool) -> np.ndarray:
 def test_line_art_eyes_hold_an_iris_and_are_an_eyes_size():
     """What reads as eyes in line art: two rings holding a pupil, large for their spacing. Empty
     rings (the gaps between fringe spikes) and rings far too small for their spacing are not.
-    Nor are the empty rings taken by the last try (blobs the ink encloses): this face runs on
-    0.65 face widths below them (more than a chin) and has half of it above them."""
+    Nor are they taken by the last try (blobs the ink encloses): this face runs on 0.65 face
+    widths below them, further than a chin lies."""
     face = find_face(_line_face(16, pupils=True), "lines")
     assert face is not None and abs(face.tilt_deg) < 1 and box_iou(face.box, (149, 151, 363, 363)) > 0.75, face
     assert find_face(_line_face(16, pupils=False), "lines") is None
