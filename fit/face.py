@@ -336,6 +336,7 @@ def _face_among(rgb: np.ndarray, mode: str, skin: np.ndarray, edges: np.ndarray 
         regions, n = ndimage.label(skin)
         area, ground = _region_sizes(regions, n)
     small = max(2, round(0.006 * max(h, w)))
+    boxes, gray = ndimage.find_objects(regions), color.rgb2gray(rgb)
     best = None
     # The largest regions, a dozen of them: in line art twin tails, ribbons and collars cut the
     # drawing into many, and the face can be the seventh.
@@ -343,10 +344,10 @@ def _face_among(rgb: np.ndarray, mode: str, skin: np.ndarray, edges: np.ndarray 
         # A face is a region of some size that is not the ground.
         if area[r] < MIN_FACE_SHARE * h * w or ground[r]:
             continue
-        sl = ndimage.find_objects((regions == r).astype(int))[0]
+        sl = boxes[r - 1]
         region = regions[sl] == r
         width = sl[1].stop - sl[1].start
-        ink, lightness = ~skin[sl], color.rgb2gray(rgb[sl])
+        ink, lightness = ~skin[sl], gray[sl]
         found = _enclosed_eyes(region, width, ink) if enclosed else None
         # An eye touching the fringe or a lock is not a hole of the region: a closing of a few
         # pixels, then of a few hundredths of the region's width, cuts it off.
