@@ -68,6 +68,13 @@ RUN_OFF, SHADE_ON_BORDER = 8.0, 0.1
 #: at MEET or more pairs of superpixels, and most of those pairs step by less than SMOOTH and
 #: are not across a line.
 SMOOTH, MEET = 5.0, 4
+#: A poster behind the head (``posters``): a grown piece with no seed, at least POSTER_MIN of the
+#: drawing, reaching above the face, at least POSTER_LOOSE of it of a colour only loosely the
+#: hair's (not the band's own, and over POSTER_SHADE from its shades: the grown hair's colours
+#: take a poster's in), and at least POSTER_SIDES of its boundary with what is not hair within
+#: POSTER_TOL of the drawing's side of its box's sides, POSTER_SIDE of it on a horizontal side and
+#: as much on a vertical one.
+POSTER_MIN, POSTER_LOOSE, POSTER_SHADE, POSTER_SIDES, POSTER_TOL, POSTER_SIDE = 0.005, 0.8, 8.0, 0.85, 0.01, 0.15
 
 
 @dataclass
@@ -248,8 +255,11 @@ def _segment_color(rgb: np.ndarray, box):
         hair |= (share(holes) > 0.5) & hair_like(mean, classes) & classes["allowed"]
         # The face: the hair's pieces that reach the lower middle of the face and lie mostly
         # in its box (hair of the skin's colour grows into it by small steps).
-        face = not_hair(pieces(pairs, on_line, mean, hair), count, at_lower_face, in_face_box, 0.6)
-        return hair & ~clothes & ~face
+        piece = pieces(pairs, on_line, mean, hair)
+        face = not_hair(piece, count, at_lower_face, in_face_box, 0.6)
+        # A poster behind the head: its colour only loosely a shade of the hair's.
+        loose = (class_distance(mean, learnt["hair"]) > POSTER_SHADE) & ~own_colour(learnt)
+        return hair & ~clothes & ~face & ~posters(piece, labels, hair, seeds, loose, count, box[1])
 
     learnt = colour_classes(clean, band & ~strokes, box)
     classes = dict(learnt)  # growing adds to the hair's colours
@@ -311,6 +321,34 @@ def pieces(pairs, on_line, mean, hair) -> np.ndarray:
     n = len(mean)
     graph = sparse.coo_matrix((np.ones(inside.sum()), (pairs[inside, 0], pairs[inside, 1])), shape=(n, n))
     return np.where(hair, csgraph.connected_components(graph, directed=False)[1], -1)
+
+
+def posters(piece, labels, hair, seeds, loose, count, face_top: float) -> np.ndarray:
+    """Superpixels of the pieces that are a poster behind the head: no seed in them, mostly of
+    a colour only ``loose``ly the hair's, and nearly all of their boundary with what is not hair
+    on the sides of their bounding box (a rectangle, the hair in front of a part of it), on a
+    horizontal and on a vertical side."""
+    out = np.zeros(len(piece), bool)
+    px = piece[labels]
+    near_others = ndimage.binary_dilation(~hair[labels])
+    h, w = labels.shape
+    tol = max(1, round(POSTER_TOL * max(h, w)))
+    for p in np.unique(piece[piece >= 0]):
+        members = piece == p
+        if (members & seeds).any() or (count * (members & loose)).sum() < POSTER_LOOSE * (count * members).sum():
+            continue
+        mask = px == p
+        ys, xs = np.nonzero(mask)
+        if len(ys) < POSTER_MIN * h * w or ys.min() > face_top:  # a poster reaches above the face
+            continue
+        ey, ex = np.nonzero(mask & near_others)
+        if len(ey) == 0:
+            continue
+        on_h = (np.abs(ey - ys.min()) <= tol) | (np.abs(ey - ys.max()) <= tol)
+        on_v = (np.abs(ex - xs.min()) <= tol) | (np.abs(ex - xs.max()) <= tol)
+        if (on_h | on_v).mean() >= POSTER_SIDES and min(on_h.mean(), on_v.mean()) >= POSTER_SIDE:
+            out |= members
+    return out
 
 
 def not_hair(piece, count, touching, inside, most: float) -> np.ndarray:

@@ -115,6 +115,18 @@ def test_a_collar_and_a_band_of_the_ground_are_left_out():
     assert (found & ~d.hair).sum() < 0.6 * d.hair.sum()
 
 
+def test_a_poster_behind_the_head_is_left_out():
+    """Seed 19053: skin-coloured hair before an olive poster that reaches above the head, a
+    colour near a shade of the hair's, so the hair grows into it (0.586 IoU); the poster, a piece
+    with no seed and of no colour close to the band's, whose edges with the ground are the sides
+    of its box, is left out. Seed 99's lower locks, of a box's shape too, start below the face's
+    top and stay."""
+    d = generate(19053, 512, "color")
+    assert iou(segment(d.rgb, d.face_box, "color").hair, d.hair) > 0.75
+    d = generate(99, 512, "color")
+    assert iou(segment(d.rgb, d.face_box, "color").hair, d.hair) > 0.95
+
+
 def test_a_band_from_side_to_side_is_told_from_tails_off_one_side():
     """What the hair would take from a shade of the ground: a band from the left edge to the
     right one is the ground behind the head; tails off one side and the bottom are hair, and so
