@@ -9,8 +9,8 @@ learnt. From there the hair is grown over the drawing's regions:
     superpixels that continue the hair's colour (a small step from the one it grows from, and
     near one of the hair's colours up to its shading) -> holes of a hair colour filled
     (highlights) -> the grown hair cut into pieces along its lines and colour steps, and the
-    pieces that are the clothes (at the chest, below the chin) or the face (at the lower face,
-    inside its box) taken out -> grown again where the hair runs on smoothly into a colour the
+    pieces that are the clothes (at the chest, below the chin), the face (at the lower face,
+    inside its box) or a poster behind the head (a box reaching above the face) taken out -> grown again where the hair runs on smoothly into a colour the
     border taught as the background's (airbrushed tails darkening off the drawing) -> line
     pixels given to the nearest region, so boundaries fall mid-line.
 
