@@ -10,9 +10,10 @@ learnt. From there the hair is grown over the drawing's regions:
     near one of the hair's colours up to its shading) -> holes of a hair colour filled
     (highlights) -> the grown hair cut into pieces along its lines and colour steps, and the
     pieces that are the clothes (at the chest, below the chin), the face (at the lower face,
-    inside its box) or a poster behind the head (a box reaching above the face) taken out -> grown again where the hair runs on smoothly into a colour the
-    border taught as the background's (airbrushed tails darkening off the drawing) -> line
-    pixels given to the nearest region, so boundaries fall mid-line.
+    inside its box) or a poster behind the head (a box reaching above the face) taken out ->
+    grown again where the hair runs on smoothly into a colour the border taught as the
+    background's (airbrushed tails darkening off the drawing) -> line pixels given to the
+    nearest region, so boundaries fall mid-line.
 
 Line art has no colours: ``segment_lines.py`` finds its hair from the regions the lines enclose.
 The places these priors read (the band, the chest, the border) are in ``portrait.py``.
