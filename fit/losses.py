@@ -79,6 +79,17 @@ def head_penetration(hair: HairParams, layout: HairLayout, margin: float = 0.02)
     return jnp.mean(inside**2) / (r * r)
 
 
+def excess_turning(hair: HairParams, hair0: HairParams, layout: HairLayout):
+    """Turning past what the fit's strands keep to (:func:`limit_turning`'s limit, less
+    :data:`KINK_MARGIN`), squared and summed over the real strands: zero for a strand that
+    does not kink, so only a kink pays, and Adam covers the drawing with plausible strands."""
+    real = jnp.asarray(layout.size) > 0
+    start = strand_turning(dense_curve(hair0.points, layout.counts)[0])
+    limit = jnp.maximum(jnp.max(jnp.where(real, start, 0.0)) + TURN_SLACK, start) - KINK_MARGIN
+    excess = jnp.maximum(strand_turning(dense_curve(hair.points, layout.counts)[0]) - limit, 0.0)
+    return jnp.sum(jnp.where(real, excess**2, 0.0))
+
+
 def depth_change(hair: HairParams, hair0: HairParams, view_axis):
     """Motion along the view axis, which one drawing cannot see: kept small so that the model
     stays plausible from other angles."""
@@ -97,13 +108,62 @@ def plausibility(points: np.ndarray, counts: np.ndarray, head_center, head_radiu
     strand's length and total turning (radians)."""
     curve, cum = dense_curve(np.asarray(points, np.float64), np.asarray(counts), xp=np)
     dist = np.linalg.norm(curve - np.asarray(head_center), axis=-1)
-    steps = np.diff(curve, axis=1)
-    norm = np.linalg.norm(steps, axis=-1)
-    ok = norm > 1e-9
-    unit = steps / np.where(ok, norm, 1.0)[..., None]
-    cosang = np.clip(np.sum(unit[:, 1:] * unit[:, :-1], axis=-1), -1.0, 1.0)
-    turn = np.where(ok[:, 1:] & ok[:, :-1], np.arccos(cosang), 0.0).sum(axis=1)
     # As in the settle: the root sits on the scalp, so its first samples may touch the sphere.
     inside = dist[:, 2:] < float(head_radius) * (1.0 - 1e-3)
     return {"inside_head": int(np.sum(inside)), "length": cum[:, -1],
-            "turning": turn}
+            "turning": strand_turning(curve, xp=np)}
+
+
+def strand_turning(curve, xp=jnp):
+    """Total turning (radians) of each strand's dense curve (s, d, 3): the sum of the angles
+    between consecutive steps; steps of no length (past the tip) turn nothing. Written with
+    atan2 of a smoothed sine, so that its gradient stays finite where steps are parallel."""
+    steps = curve[:, 1:] - curve[:, :-1]
+    a, b = steps[:, :-1], steps[:, 1:]
+    cross = xp.cross(a, b)
+    sine = xp.sqrt(xp.sum(cross * cross, axis=-1) + 1e-30)
+    ok = (xp.sum(a * a, axis=-1) > 1e-18) & (xp.sum(b * b, axis=-1) > 1e-18)
+    return xp.sum(xp.where(ok, xp.arctan2(sine, xp.sum(a * b, axis=-1)), 0.0), axis=1)
+
+
+#: How much more a fitted strand may turn in all (radians) than the most curved strand of the
+#: style it started from (SPEC 3: curvature near the template's); the plausibility test of the
+#: example fits has asked for this since the first fits.
+TURN_SLACK = 1.0
+#: The fit's turning term (:func:`excess_turning`) starts this far below that limit, so that
+#: the unbending after Adam seldom has anything to do.
+KINK_MARGIN = 0.2
+
+
+def limit_turning(points: np.ndarray, initial: np.ndarray, counts: np.ndarray, real: np.ndarray) -> tuple[np.ndarray, list[int]]:
+    """Strands that turn more than the starting style allows, unbent towards their initial shape.
+
+    One view does not show a strand's bends in depth, so Adam can leave a lock hooked or folded
+    on itself where the drawing shows only its outline, and that is what a turned view shows.
+    A real strand may turn at most :data:`TURN_SLACK` more than the most curved real strand of
+    ``initial`` (or than its own initial shape, if that turns more); past it, its shape about
+    its root is blended back towards the initial one, as little as that takes (bisection on the
+    blend). The roots stay where they are. Returns the points and the strands unbent."""
+    points = np.array(points, np.float64)
+    initial = np.asarray(initial, np.float64)
+    counts = np.asarray(counts)
+
+    def turning(p, rows):
+        return plausibility(p, counts[rows], np.zeros(3), 0.0)["turning"]
+
+    all_rows = np.flatnonzero(real)
+    start = turning(initial[all_rows], all_rows)
+    limit = np.maximum(start.max(initial=0.0) + TURN_SLACK, start)
+    over = all_rows[turning(points[all_rows], all_rows) > limit]
+    if not len(over):
+        return points, []
+    limit = limit[np.searchsorted(all_rows, over)]
+    root, root0 = points[over, :1], initial[over, :1]
+    shape, shape0 = points[over] - root, initial[over] - root0
+    lo, hi = np.zeros(len(over)), np.ones(len(over))  # blend of the fitted shape: lo passes, hi does not
+    for _ in range(12):
+        mid = 0.5 * (lo + hi)
+        ok = turning(root + shape0 + mid[:, None, None] * (shape - shape0), over) <= limit
+        lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
+    points[over] = root + shape0 + lo[:, None, None] * (shape - shape0)
+    return points, [int(i) for i in over]

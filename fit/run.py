@@ -190,10 +190,13 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
 
     try:  # the checkpoint holds every step: --resume does only what follows
         hair, shading = cand.stage.hair()
+        hair, unbent = _unbend(cand, hair)  # before the trim, which then fits lengths and widths to it
         trimmed = {}
         if options.trim:
             hair, trimmed = trim.trim_tips(cand.layout, hair, _output_camera(target, cand.style), target.hair,
                                            initial=cand.template_hair)
+            hair, more = _unbend(cand, hair)
+            unbent = sorted(set(unbent) | set(more))
         clock.lap("trim")
         hair = _outside_head(cand, hair)
         w, h = target.size
@@ -221,7 +224,7 @@ def fit(drawing: str | Path, out: str | Path, options: FitOptions | None = None,
         clock.lap("final_render")
         style = to_style(cand.style, cand.layout, hair, shading)
         stop.check()
-        steps_done = {"trim": trimmed, "refine": refine, "grow": cand.grown}
+        steps_done = {"trim": trimmed, "refine": refine, "grow": cand.grown, "unbent": unbent}
         result = _finish(out, target, cand, style, hair, layers, history, steps_done, options,
                          clock, config, src, fingerprint, compiles)
     except KeyboardInterrupt:
@@ -340,6 +343,14 @@ def _search_shading(c: Candidate, config: RenderConfig) -> None:
                        only_if_apart=True)
     c.stage.p = eqx.tree_at(lambda p: (p.light, p.hair_thresholds, p.weight, p.spec_threshold), c.stage.p,
                             (v.light, v.hair_thresholds, v.weight, v.spec_threshold))
+
+
+def _unbend(c: Candidate, hair):
+    """The fitted strands with no more turning than the starting style allows
+    (:func:`losses.limit_turning`), and the strands that were unbent."""
+    pts, unbent = losses.limit_turning(np.asarray(hair.points), np.asarray(c.hair0.points), c.layout.counts,
+                                       c.layout.real_strands)
+    return type(hair)(jnp.asarray(pts, hair.points.dtype), hair.widths), unbent
 
 
 def _outside_head(c: Candidate, hair):

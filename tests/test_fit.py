@@ -110,16 +110,19 @@ def test_each_loss_term_goes_down_on_its_own(bob_problem):
     rng = np.random.default_rng(3)
     shaken = cand.p0
     offset = jnp.asarray(0.05 * rng.standard_normal(shaken.offset.shape), shaken.offset.dtype)
+    # The kink term is zero until a strand kinks: one strand's tip folded back up for it.
+    fold = np.zeros(shaken.offset.shape, np.float32)
+    fold[0, 4:] = [[0.2, 0.3, 0.0], [0.3, 0.7, 0.0], [0.2, 1.0, 0.1]]
     for term in TERMS:
         weights = {k: jnp.asarray(1.0 if k == term else 0.0, jnp.float32) for k in TERMS}
         problem = cand.problem._replace(weights=weights)
-        start = type(shaken)(**{**vars(shaken), "offset": offset})
+        start = type(shaken)(**{**vars(shaken), "offset": offset + fold if term == "kink" else offset})
         stage = AdamStage(problem, config, start)
         values = []
         for i in range(6):
             loss, terms, _ = stage.step(schedule(60, 100), _order(cand, stage))
             values.append(loss)
-        assert values[-1] < values[0], (term, values)
+        assert values[0] > 0 and values[-1] < values[0], (term, values)
 
 
 def _order(cand, stage):
@@ -157,23 +160,38 @@ def _screen_error(layout, hair_a, hair_b, camera) -> float:
 
 @pytest.mark.slow
 def test_recovers_a_rendered_style_in_color_mode(tmp_path):
+    """The fitting alone, as ``diffhair eval --given truth`` measures it: the true hair mask is
+    given (``--hair-mask``), so the segmentation's own error on this drawing (hair IoU 0.984)
+    does not decide the outcome; the colours still come from the drawing.
+
+    The bars are what plausible fits reach over perturbations (docs/fitting.md, "Kinks held
+    down"): perturbation seeds 1, 2 and 3 came back at hair IoU 0.969, 0.969 and 0.965 with a
+    particle error of 0.60, 0.79 and 0.85 of the start's. They were 0.97 and 0.75, which fits
+    met only by folding fringe locks (to 3.9 rad of turning, where bob's turn 1.15 and its most
+    curved strand 1.7) and, even so, only on some machines' rounding."""
     truth = template("bob")
     layout, hair, camera, layers = _render_truth(truth, 512, tmp_path)
     a = np.asarray(layers.composite)[..., 3:]
     drawing = np.asarray(layers.composite)[..., :3] * a + (1 - a) * np.array([0.85, 0.9, 0.95])
     save_png(tmp_path / "truth.png", drawing)
+    want_hair = np.asarray(layers.coverage) > 0.5
+    Image.fromarray((want_hair * 255).astype(np.uint8)).save(tmp_path / "mask.png")
     start = _perturbed(truth)
     _, hair_start, _ = build(start)
-    result = fit(tmp_path / "truth.png", tmp_path / "out", FitOptions(init=start, steps=250), progress=False)
+    result = fit(tmp_path / "truth.png", tmp_path / "out",
+                 FitOptions(init=start, steps=250, hair_mask=str(tmp_path / "mask.png")), progress=False)
     got = result.layers
-    want_hair = np.asarray(layers.coverage) > 0.5
-    assert iou(np.asarray(got.coverage) > 0.5, want_hair) >= 0.97
+    assert result.report["segmentation"]["source"].startswith("mask ")  # the mask given was used
+    assert iou(np.asarray(got.coverage) > 0.5, want_hair) >= 0.96
     _, fitted, _ = build(result.style, settle=False)
+    far = dict(head_center=truth.head_center, head_radius=truth.head_radius)
+    turning = losses.plausibility(np.asarray(fitted.points), layout.counts, **far)["turning"]
+    assert turning.max() <= losses.plausibility(np.asarray(hair_start.points), layout.counts, **far)["turning"].max() + losses.TURN_SLACK
     before = _screen_error(layout, hair_start, hair, camera)
     after = _screen_error(layout, fitted, hair, camera)
-    # Partly recovered: of a 3.3 px median offset about a third goes (the rest moves particles
-    # along their strands or in depth, which the silhouette barely shows).
-    assert after < 0.75 * before and after < 3.0, (before, after)
+    # Partly recovered (the rest moves particles along their strands or in depth, which the
+    # silhouette barely shows).
+    assert after < 0.9 * before and after < 3.0, (before, after)
     hi_true, hi_got = np.asarray(layers.highlight) > 0.5, np.asarray(got.highlight) > 0.5
     # The highlight lands where the truth's is: centres within 10 px (the head is 205 px wide).
     assert hi_got.any() and np.linalg.norm(_centroid(hi_got) - _centroid(hi_true)) < 10.0
@@ -646,6 +664,53 @@ def test_example_highlights_land_where_drawn(fitted_examples, name):
     assert iou(hl, high) > 0.2
 
 
+def test_a_strand_fitted_into_a_hook_is_unbent_to_the_templates_curvature():
+    """Adam may fold a lock on itself where one view shows only its outline (the swept example
+    did so on an AVX-512 machine: 3.1 rad of turning where bob's strands turn at most 1.7). Such
+    a strand is blended back towards its initial shape until it turns no more than the starting
+    style allows; its root stays, and strands within the limit are not touched."""
+    counts = np.array([7, 7, 7])
+    t = np.linspace(0.0, 1.0, 7)[:, None]
+    straight = np.array([0.0, 1.0, 0.0]) + t * np.array([0.0, -1.0, 0.3])
+    bent = np.array([0.5, 1.0, 0.0]) + np.hstack([0.6 * np.sin(2.0 * t), -0.8 * t, 0.1 * t])  # turns ~1.2 rad
+    initial = np.stack([straight, bent, straight + [0.0, 0.0, 0.2]])
+    # Strand 0 fitted into a hook (its tip folded back up), strand 1 bent a little more, strand 2
+    # a padding strand (not real) left hooked.
+    hook = straight.copy()
+    hook[4:] = hook[3] + np.array([[0.15, 0.1, 0.0], [0.25, 0.3, 0.0], [0.2, 0.5, 0.05]])
+    fitted = np.stack([hook, bent * [1.1, 1.0, 1.0], hook + [0.0, 0.0, 0.2]])
+    real = np.array([True, True, False])
+    far = dict(head_center=np.zeros(3), head_radius=0.0)
+    turning = lambda p: losses.plausibility(p, counts, **far)["turning"]  # noqa: E731
+    limit = turning(initial)[real].max() + losses.TURN_SLACK
+    assert turning(fitted)[0] > limit + 1.0 and turning(fitted)[1] < limit
+
+    pts, unbent = losses.limit_turning(fitted, initial, counts, real)
+
+    assert unbent == [0]
+    assert limit - 0.05 < turning(pts)[0] <= limit  # as little unbending as it takes
+    np.testing.assert_array_equal(pts[0, 0], fitted[0, 0])  # the root stays on the scalp
+    np.testing.assert_array_equal(pts[1:], fitted[1:])
+    # Moved towards the initial shape, not all the way back to it.
+    assert 0.0 < np.abs(pts[0] - fitted[0]).max() < np.abs(initial[0] - fitted[0]).max()
+
+
+def test_the_kink_term_pays_only_past_the_limit_and_its_gradient_matches_finite_differences():
+    layout, hair0, _ = build(template("bob"))
+    assert float(losses.excess_turning(hair0, hair0, layout)) == 0.0
+    bent = np.array(hair0.points)
+    bent[0, 4:] += [[0.2, 0.3, 0.0], [0.3, 0.7, 0.0], [0.2, 1.0, 0.1]]  # a tip folded back up
+    hair = HairParams(jnp.asarray(bent), hair0.widths)
+    f = lambda pts: losses.excess_turning(HairParams(pts, hair0.widths), hair0, layout)  # noqa: E731
+    value, grad = jax.value_and_grad(f)(hair.points)
+    assert float(value) > 0.01 and np.isfinite(np.asarray(grad)).all()
+    assert np.abs(np.asarray(grad)[1:]).max() == 0.0  # the strands that do not kink get nothing
+    direction = jnp.asarray(np.random.default_rng(0).normal(size=bent.shape), jnp.float32).at[1:].set(0.0)
+    eps = 1e-3
+    numeric = (float(f(hair.points + eps * direction)) - float(f(hair.points - eps * direction))) / (2 * eps)
+    assert abs(float(jnp.sum(grad * direction)) - numeric) <= 0.03 * abs(numeric) + 1e-4
+
+
 def _image_info(path: Path):
     with Image.open(path) as im:
         return im.size, im.mode
@@ -663,7 +728,7 @@ def test_fits_stay_plausible_from_other_angles(fitted_examples, name):
     ref = losses.plausibility(np.asarray(hair0.points), layout.counts, base.head_center, base.head_radius)
     assert geo["inside_head"] == 0
     assert ref["length"].min() * 0.85 <= geo["length"].min() and geo["length"].max() <= ref["length"].max() * 1.15
-    assert geo["turning"].max() <= ref["turning"].max() + 1.0
+    assert geo["turning"].max() <= ref["turning"].max() + losses.TURN_SLACK
     cameras = [head_camera(128, 128, head_center=style.head_center, head_radius=style.head_radius, yaw_deg=yaw)
                for yaw in (-30.0, 30.0)]
     renderer = Renderer(layout, 128, 128)
