@@ -1,7 +1,8 @@
 """Process settings under which JAX on the CPU runs well; the command line applies them, a
 program using diffhair as a library may call them itself.
 
-* :func:`use_compile_cache`: keep compiled XLA programs on disk between runs.
+* :func:`use_compile_cache`: keep compiled XLA programs on disk between runs; and with
+  DIFFHAIR_COMPILE_LOG, :func:`log_compiles`: where a process's compile time goes.
 * :func:`release_compiled_near_map_limit`: every compiled XLA program keeps about three memory
   mappings of the process for its machine code, for as long as JAX's caches hold it. A process
   that compiles thousands of programs (the test suite's workers, a long batch of fits) reaches
@@ -41,7 +42,10 @@ def keep_freed_memory() -> bool:
 
 
 def use_compile_cache() -> None:
-    """Keep compiled XLA programs between runs (DIFFHAIR_CACHE=off disables)."""
+    """Keep compiled XLA programs between runs (DIFFHAIR_CACHE=off disables); with
+    DIFFHAIR_COMPILE_LOG set, also :func:`log_compiles` there."""
+    if os.environ.get("DIFFHAIR_COMPILE_LOG"):
+        log_compiles(os.environ["DIFFHAIR_COMPILE_LOG"])
     where = os.environ.get("DIFFHAIR_CACHE", str(Path.home() / ".cache" / "diffhair" / "xla"))
     if where.lower() in ("", "0", "off", "none"):
         return
@@ -51,6 +55,38 @@ def use_compile_cache() -> None:
     # Every program, the small ones too: a fit compiles some 250 programs of under a second
     # (operations on arrays outside the compiled steps), 10 to 25 s in all on 2 cores.
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
+
+
+_COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
+_logging_to: set[str] = set()
+
+
+def log_compiles(folder: str | os.PathLike) -> None:
+    """Append every XLA compile of this process (reads of the compile cache included) to
+    ``folder/PID.tsv``: the time, the test running (pytest's PYTEST_CURRENT_TEST, which the
+    processes a test starts inherit) or the command, the program's name and the seconds.
+    ``examples/compile_report.py`` sums them by program and by test: where a test suite's or a
+    batch's compile time goes."""
+    folder = str(folder)
+    if folder in _logging_to:
+        return
+    import sys
+    import time
+
+    import jax.monitoring
+
+    Path(folder).mkdir(parents=True, exist_ok=True)
+    path = Path(folder) / f"{os.getpid()}.tsv"
+    command = " ".join(Path(a).name for a in sys.argv[:2])
+
+    def listen(event: str, seconds: float, **kwargs) -> None:
+        if event == _COMPILE_EVENT:
+            who = os.environ.get("PYTEST_CURRENT_TEST", command).split(" ")[0]
+            with open(path, "a") as f:
+                f.write(f"{time.time():.2f}\t{who}\t{kwargs.get('fun_name', '')}\t{seconds:.3f}\n")
+
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    _logging_to.add(folder)
 
 
 def _mapped_regions() -> int:

@@ -4,6 +4,7 @@ page of every temporary buffer, on every call (docs/performance.md)."""
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -64,3 +65,30 @@ def test_compiled_programs_are_let_go_near_the_limit_on_mappings():
     assert held - start > 100  # the programs hold mappings
     assert not kept and after_kept >= held - 5
     assert released and held - after > 0.6 * (held - start)  # the runtime keeps a few of its own
+
+
+_COMPILES = """
+import jax
+from diffhair.runtime import use_compile_cache
+use_compile_cache()
+use_compile_cache()  # twice: still one line a compile
+jax.jit(lambda x: x * 2.0 + 1.0)(3.0)
+"""
+
+
+def test_compiles_are_logged_by_program_and_test_and_reported(tmp_path):
+    """DIFFHAIR_COMPILE_LOG: each process's compiles in a file of its own, named by the program
+    and by the test running (inherited by the processes a test starts); the report sums them."""
+    log = tmp_path / "log"
+    env = {**os.environ, "DIFFHAIR_COMPILE_LOG": str(log), "DIFFHAIR_CACHE": "off",
+           "PYTEST_CURRENT_TEST": "tests/test_x.py::test_y (call)"}
+    subprocess.run([sys.executable, "-c", _COMPILES], env=env, check=True, capture_output=True)
+    (path,) = log.glob("*.tsv")
+    rows = [line.split("\t") for line in path.read_text().splitlines()]
+    mine = [r for r in rows if r[2] == "jit(<lambda>)"]
+    assert len(mine) == 1 and mine[0][1] == "tests/test_x.py::test_y" and float(mine[0][3]) > 0
+    report = [sys.executable, str(Path(__file__).parent.parent / "examples" / "compile_report.py")]
+    out = subprocess.run(report + [str(log)], capture_output=True, text=True, check=True).stdout
+    assert "| jit(<lambda>) | 1 |" in out and "| tests/test_x.py::test_y | " in out
+    empty = subprocess.run(report + [str(tmp_path)], capture_output=True, text=True)
+    assert empty.returncode == 1 and "no compiles logged" in empty.stdout
