@@ -89,6 +89,16 @@ def log_compiles(folder: str | os.PathLike) -> None:
     _logging_to.add(folder)
 
 
+def read_compile_log(folder: str | os.PathLike) -> list[tuple[str, str, float]]:
+    """(test or command, program, seconds) of every compile :func:`log_compiles` wrote in ``folder``."""
+    rows = []
+    for path in sorted(Path(folder).glob("*.tsv")):
+        for line in path.read_text().splitlines():
+            _, who, program, seconds = line.split("\t")
+            rows.append((who, program, float(seconds)))
+    return rows
+
+
 def _mapped_regions() -> int:
     try:
         with open("/proc/self/maps", "rb") as f:

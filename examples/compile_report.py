@@ -15,15 +15,7 @@ import argparse
 import collections
 from pathlib import Path
 
-
-def read(folder: Path) -> list[tuple[str, str, float]]:
-    """(who, program, seconds) of every compile logged in ``folder``."""
-    rows = []
-    for path in sorted(folder.glob("*.tsv")):
-        for line in path.read_text().splitlines():
-            _, who, program, seconds = line.split("\t")
-            rows.append((who, program, float(seconds)))
-    return rows
+from diffhair.runtime import read_compile_log
 
 
 def table(rows, key: int, top: int) -> list[str]:
@@ -39,7 +31,7 @@ def main(argv=None) -> int:
     ap.add_argument("folder", type=Path)
     ap.add_argument("--top", type=int, default=20)
     args = ap.parse_args(argv)
-    rows = read(args.folder)
+    rows = read_compile_log(args.folder)
     if not rows:
         print(f"no compiles logged in {args.folder}")
         return 1
