@@ -79,17 +79,6 @@ def head_penetration(hair: HairParams, layout: HairLayout, margin: float = 0.02)
     return jnp.mean(inside**2) / (r * r)
 
 
-def excess_turning(hair: HairParams, hair0: HairParams, layout: HairLayout):
-    """Turning past what the fit's strands keep to (:func:`limit_turning`'s limit, less
-    :data:`KINK_MARGIN`), squared and summed over the real strands: zero for a strand that
-    does not kink, so only a kink pays, and Adam covers the drawing with plausible strands."""
-    real = jnp.asarray(layout.size) > 0
-    start = strand_turning(dense_curve(hair0.points, layout.counts)[0])
-    limit = jnp.maximum(jnp.max(jnp.where(real, start, 0.0)) + TURN_SLACK, start) - KINK_MARGIN
-    excess = jnp.maximum(strand_turning(dense_curve(hair.points, layout.counts)[0]) - limit, 0.0)
-    return jnp.sum(jnp.where(real, excess**2, 0.0))
-
-
 def depth_change(hair: HairParams, hair0: HairParams, view_axis):
     """Motion along the view axis, which one drawing cannot see: kept small so that the model
     stays plausible from other angles."""
@@ -130,9 +119,6 @@ def strand_turning(curve, xp=jnp):
 #: style it started from (SPEC 3: curvature near the template's); the plausibility test of the
 #: example fits has asked for this since the first fits.
 TURN_SLACK = 1.0
-#: The fit's turning term (:func:`excess_turning`) starts this far below that limit, so that
-#: the unbending after Adam seldom has anything to do.
-KINK_MARGIN = 0.2
 
 
 def limit_turning(points: np.ndarray, initial: np.ndarray, counts: np.ndarray, real: np.ndarray) -> tuple[np.ndarray, list[int]]:

@@ -37,14 +37,14 @@ from .footprints import HEAD, discs, head_hits, particle_footprints
 from .params import FitParams, assemble, increasing
 
 #: Image terms and regularisers, in the order of the loss history.
-TERMS = ("coverage", "outline", "tone", "highlight", "smooth", "length", "head", "depth", "stray", "kink")
+TERMS = ("coverage", "outline", "tone", "highlight", "smooth", "length", "head", "depth", "stray")
 
 #: Default weights per mode; line art has no tones or highlight to match.
 WEIGHTS = {
     "color": dict(coverage=1.0, outline=0.05, tone=0.3, highlight=0.15, smooth=20.0, length=2.0, head=200.0,
-                  depth=0.5, stray=0.01, kink=1.0),
+                  depth=0.5, stray=0.01),
     "lines": dict(coverage=1.0, outline=0.15, tone=0.0, highlight=0.0, smooth=20.0, length=2.0, head=200.0,
-                  depth=0.5, stray=0.01, kink=1.0),
+                  depth=0.5, stray=0.01),
 }
 
 #: Adam step sizes per fitted leaf (world units for points: the head radius is 1).
@@ -77,7 +77,6 @@ def total_loss(p: FitParams, problem: Problem, config: RenderConfig, sharp: Shar
         "head": losses.head_penetration(hair, problem.layout),
         "depth": losses.depth_change(hair, problem.hair0, problem.camera.rotation[2]),
         "stray": losses.straying(hair, problem.hair0),
-        "kink": losses.excess_turning(hair, problem.hair0, problem.layout),
     }
     total = sum(problem.weights[k] * v for k, v in terms.items())
     return total, (terms, layers.stats)

@@ -110,19 +110,16 @@ def test_each_loss_term_goes_down_on_its_own(bob_problem):
     rng = np.random.default_rng(3)
     shaken = cand.p0
     offset = jnp.asarray(0.05 * rng.standard_normal(shaken.offset.shape), shaken.offset.dtype)
-    # The kink term is zero until a strand kinks: one strand's tip folded back up for it.
-    fold = np.zeros(shaken.offset.shape, np.float32)
-    fold[0, 4:] = [[0.2, 0.3, 0.0], [0.3, 0.7, 0.0], [0.2, 1.0, 0.1]]
     for term in TERMS:
         weights = {k: jnp.asarray(1.0 if k == term else 0.0, jnp.float32) for k in TERMS}
         problem = cand.problem._replace(weights=weights)
-        start = type(shaken)(**{**vars(shaken), "offset": offset + fold if term == "kink" else offset})
+        start = type(shaken)(**{**vars(shaken), "offset": offset})
         stage = AdamStage(problem, config, start)
         values = []
         for i in range(6):
             loss, terms, _ = stage.step(schedule(60, 100), _order(cand, stage))
             values.append(loss)
-        assert values[0] > 0 and values[-1] < values[0], (term, values)
+        assert values[-1] < values[0], (term, values)
 
 
 def _order(cand, stage):
@@ -164,10 +161,10 @@ def test_recovers_a_rendered_style_in_color_mode(tmp_path):
     given (``--hair-mask``), so the segmentation's own error on this drawing (hair IoU 0.984)
     does not decide the outcome; the colours still come from the drawing.
 
-    The bars are what plausible fits reach over perturbations (docs/fitting.md, "Kinks held
-    down"): perturbation seeds 1, 2 and 3 came back at hair IoU 0.969, 0.969 and 0.965 with a
-    particle error of 0.60, 0.79 and 0.85 of the start's. They were 0.97 and 0.75, which fits
-    met only by folding fringe locks (to 3.9 rad of turning, where bob's turn 1.15 and its most
+    The bars are what plausible fits reach over perturbations (docs/fitting.md, "Kinks
+    unbent"): perturbation seeds 1, 2 and 3 came back at hair IoU 0.969, 0.979 and 0.970 with a
+    particle error of 0.64, 0.70 and 0.84 of the start's. They were 0.97 and 0.75, which fits
+    met only with fringe locks folded (to 3.9 rad of turning, where bob's turn 1.15 and its most
     curved strand 1.7) and, even so, only on some machines' rounding."""
     truth = template("bob")
     layout, hair, camera, layers = _render_truth(truth, 512, tmp_path)
@@ -693,22 +690,6 @@ def test_a_strand_fitted_into_a_hook_is_unbent_to_the_templates_curvature():
     np.testing.assert_array_equal(pts[1:], fitted[1:])
     # Moved towards the initial shape, not all the way back to it.
     assert 0.0 < np.abs(pts[0] - fitted[0]).max() < np.abs(initial[0] - fitted[0]).max()
-
-
-def test_the_kink_term_pays_only_past_the_limit_and_its_gradient_matches_finite_differences():
-    layout, hair0, _ = build(template("bob"))
-    assert float(losses.excess_turning(hair0, hair0, layout)) == 0.0
-    bent = np.array(hair0.points)
-    bent[0, 4:] += [[0.2, 0.3, 0.0], [0.3, 0.7, 0.0], [0.2, 1.0, 0.1]]  # a tip folded back up
-    hair = HairParams(jnp.asarray(bent), hair0.widths)
-    f = lambda pts: losses.excess_turning(HairParams(pts, hair0.widths), hair0, layout)  # noqa: E731
-    value, grad = jax.value_and_grad(f)(hair.points)
-    assert float(value) > 0.01 and np.isfinite(np.asarray(grad)).all()
-    assert np.abs(np.asarray(grad)[1:]).max() == 0.0  # the strands that do not kink get nothing
-    direction = jnp.asarray(np.random.default_rng(0).normal(size=bent.shape), jnp.float32).at[1:].set(0.0)
-    eps = 1e-3
-    numeric = (float(f(hair.points + eps * direction)) - float(f(hair.points - eps * direction))) / (2 * eps)
-    assert abs(float(jnp.sum(grad * direction)) - numeric) <= 0.03 * abs(numeric) + 1e-4
 
 
 def _image_info(path: Path):
