@@ -100,19 +100,19 @@ def plausibility(points: np.ndarray, counts: np.ndarray, head_center, head_radiu
     # As in the settle: the root sits on the scalp, so its first samples may touch the sphere.
     inside = dist[:, 2:] < float(head_radius) * (1.0 - 1e-3)
     return {"inside_head": int(np.sum(inside)), "length": cum[:, -1],
-            "turning": strand_turning(curve, xp=np)}
+            "turning": strand_turning(curve)}
 
 
-def strand_turning(curve, xp=jnp):
+def strand_turning(curve: np.ndarray) -> np.ndarray:
     """Total turning (radians) of each strand's dense curve (s, d, 3): the sum of the angles
-    between consecutive steps; steps of no length (past the tip) turn nothing. Written with
-    atan2 of a smoothed sine, so that its gradient stays finite where steps are parallel."""
+    between consecutive steps; steps of no length (past the tip) turn nothing. The angle is
+    the atan2 of the steps' cross and dot products, exact where an arccos of their cosine is
+    not (nearly straight steps, the many small angles of a smooth curve)."""
     steps = curve[:, 1:] - curve[:, :-1]
     a, b = steps[:, :-1], steps[:, 1:]
-    cross = xp.cross(a, b)
-    sine = xp.sqrt(xp.sum(cross * cross, axis=-1) + 1e-30)
-    ok = (xp.sum(a * a, axis=-1) > 1e-18) & (xp.sum(b * b, axis=-1) > 1e-18)
-    return xp.sum(xp.where(ok, xp.arctan2(sine, xp.sum(a * b, axis=-1)), 0.0), axis=1)
+    sine = np.linalg.norm(np.cross(a, b), axis=-1)
+    ok = (np.sum(a * a, axis=-1) > 1e-18) & (np.sum(b * b, axis=-1) > 1e-18)
+    return np.where(ok, np.arctan2(sine, np.sum(a * b, axis=-1)), 0.0).sum(axis=1)
 
 
 #: How much more a fitted strand may turn in all (radians) than the most curved strand of the

@@ -181,9 +181,9 @@ def test_recovers_a_rendered_style_in_color_mode(tmp_path):
     assert result.report["segmentation"]["source"].startswith("mask ")  # the mask given was used
     assert iou(np.asarray(got.coverage) > 0.5, want_hair) >= 0.96
     _, fitted, _ = build(result.style, settle=False)
-    far = dict(head_center=truth.head_center, head_radius=truth.head_radius)
-    turning = losses.plausibility(np.asarray(fitted.points), layout.counts, **far)["turning"]
-    assert turning.max() <= losses.plausibility(np.asarray(hair_start.points), layout.counts, **far)["turning"].max() + losses.TURN_SLACK
+    turning = lambda h: losses.plausibility(np.asarray(h.points), layout.counts, truth.head_center,  # noqa: E731
+                                            truth.head_radius)["turning"]
+    assert turning(fitted).max() <= turning(hair_start).max() + losses.TURN_SLACK  # no kink
     before = _screen_error(layout, hair_start, hair, camera)
     after = _screen_error(layout, fitted, hair, camera)
     # Partly recovered (the rest moves particles along their strands or in depth, which the
