@@ -162,7 +162,7 @@ class CompileClock:
     included) from :meth:`start` on, summed from jax.monitoring's duration events."""
 
     EVENTS = frozenset(("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/jaxpr_to_mlir_module_duration",
-                        "/jax/core/compile/backend_compile_duration"))
+                        _COMPILE_EVENT))
     _total = 0.0  # every such event of the process since the first clock started
     _listening = False
 
