@@ -1,9 +1,15 @@
+import atexit
 import os
+import shutil
 import tempfile
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-# One compile cache for the session and the CLI runs it starts (fits share compiled steps).
-os.environ.setdefault("DIFFHAIR_CACHE", tempfile.mkdtemp(prefix="diffhair-test-xla-"))
+# One compile cache for the session and the CLI runs it starts (fits share compiled steps). The
+# process that makes it (pytest itself; its xdist workers inherit the variable) removes it at
+# exit: each run's cache is some 60 MB. A cache given in the environment is the caller's, and kept.
+if "DIFFHAIR_CACHE" not in os.environ:
+    os.environ["DIFFHAIR_CACHE"] = tempfile.mkdtemp(prefix="diffhair-test-xla-")
+    atexit.register(shutil.rmtree, os.environ["DIFFHAIR_CACHE"], ignore_errors=True)
 # A size limit turns on JAX's file lock round the cache's reads and writes (it needs filelock):
 # without it a worker can read an entry another process is still writing, and XLA aborts.
 # Set in the environment, so the CLI runs the tests start lock it too.
