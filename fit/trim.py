@@ -7,22 +7,25 @@ gaps between tapering points uncovered (most of all where drawn hair runs on beh
 hand and ends there bluntly). At the drawing's resolution both show. After the fit, each strand
 is tried at a few other lengths, painted as its segment splats at the drawing's size (as
 :mod:`~diffhair.fit.footprints` paints them), and the length that matches the drawn hair best is
-kept; then, the same way, a few other widths. A shorter strand is its old curve's first part, a
+kept; then, the same way, a few sideways shifts of its tip and a few other widths. A shorter strand is its old curve's first part, a
 longer one its old curve drawn on straight along its tip's direction, its control points laid
 again along it: the same number of points, the paper's width profile tapering to the new tip (so
-the rest of the strand narrows or widens too, which the painting counts).
+the rest of the strand narrows or widens too, which the painting counts). A shifted one has its
+points moved across its chord on screen, in the image plane, by a share of the shift that grows
+from nothing at the root to all of it at the tip.
 """
 
 from __future__ import annotations
 
 import heapq
+from typing import NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
 
 from diffhair.camera import Camera
 from diffhair.model import HairLayout, HairParams, particles_jit, width_profile
-from diffhair.spline import dense_curve
+from diffhair.spline import SAMPLES_PER_SEGMENT, dense_curve
 
 from .footprints import StrandPaint, discs, head_hits
 from .metrics import iou
@@ -32,6 +35,12 @@ from .metrics import iou
 #: shorter than half: a drawing shows where hair ends, not that half a strand is missing.
 KEEP = np.linspace(0.5, 0.95, 10)
 EXTEND = np.array([1.05, 1.1, 1.15, 1.2])
+#: The sideways shifts (drawing pixels, either way) a strand's tip is tried at once its length is
+#: chosen, the shift growing from the root by the arc-length share to each power of SWAY_RAMPS
+#: (1: a turn about the root, 2: a bend of the tip): a fringe's points and the edges of side
+#: locks end up a few pixels beside the drawn ones, which no length or width moves.
+SWAY_PX = np.array([2.0, 4.0, 7.0, 11.0, 16.0, 24.0])
+SWAY_RAMPS = (1.0, 3.0)
 #: The widths (shares of its fitted width) a strand is tried at, once its length is chosen.
 WIDEN = np.array([0.7, 0.8, 0.9, 1.1, 1.25])
 #: No strand is cut shorter than this share of the initial style's shortest strand, nor left
@@ -39,8 +48,11 @@ WIDEN = np.array([0.7, 0.8, 0.9, 1.1, 1.25])
 #: lengths stay near the template's (SPEC 3's plausibility check allows as much).
 SHORTEST = 0.85
 LONGEST = 1.15
-#: A change must gain at least this many pixels (drawn hair newly matched, stray hair taken away).
+#: A change must gain at least this many pixels (drawn hair newly matched, stray hair taken away);
+#: a sideways shift twice as many, since the host's painting and the renderer differ by a pixel
+#: here and there: on the template's own render, shifts of 1.5 px at the very tip "gained" 4.
 MIN_GAIN_PX = 4
+SWAY_MIN_GAIN_PX = 8
 
 
 def _tip_direction(curve: np.ndarray, cum: np.ndarray) -> np.ndarray:
@@ -70,6 +82,33 @@ def cut_strands(points: np.ndarray, counts: np.ndarray, keep: np.ndarray) -> np.
     for s in np.nonzero(keep != 1.0)[0]:
         c = int(counts[s])
         points[s, :c] = along_curve(curve[s], cum[s], np.linspace(0.0, cum[s, -1] * keep[s], c))
+        points[s, c:] = points[s, c - 1]
+    return points
+
+
+def sideways(camera: Camera, points: np.ndarray) -> np.ndarray:
+    """World offsets (n, 3) that move each of one strand's ``points`` (n, 3, root first) one
+    pixel across the strand's chord on screen, in the image plane (at each point's own depth)."""
+    rot, eye = np.asarray(camera.rotation, np.float64), np.asarray(camera.eye, np.float64)
+    focal = np.asarray(camera.focal, np.float64)
+    pc = (np.asarray(points, np.float64) - eye) @ rot.T
+    z = np.maximum(pc[:, 2], 1e-6)
+    chord = pc[-1, :2] / z[-1] * focal - pc[0, :2] / z[0] * focal
+    across = np.array([-chord[1], chord[0]]) / max(float(np.linalg.norm(chord)), 1e-12)
+    return z[:, None] * (across[0] / focal[0] * rot[0] + across[1] / focal[1] * rot[1])
+
+
+def sway_strands(points: np.ndarray, counts: np.ndarray, camera: Camera, px: np.ndarray, ramp: np.ndarray
+                 ) -> np.ndarray:
+    """Control points with each strand's tip moved ``px`` pixels sideways (:func:`sideways`),
+    its control point at arc-length share u of the way by ``px * u ** ramp``: the root stays.
+    Strands of ``px`` 0 are returned unchanged."""
+    points = np.array(points, np.float64)
+    _, cum = dense_curve(points, counts, xp=np)
+    for s in np.nonzero(px != 0.0)[0]:
+        c = int(counts[s])
+        u = cum[s, np.arange(c) * SAMPLES_PER_SEGMENT] / cum[s, -1]  # the spline meets its points there
+        points[s, :c] += px[s] * u[:, None] ** ramp[s] * sideways(camera, points[s, :c])
         points[s, c:] = points[s, c - 1]
     return points
 
@@ -106,36 +145,40 @@ def strand_lengths(layout: HairLayout, hair: HairParams) -> np.ndarray:
 
 
 def _best(trials: list[tuple[float, object, StrandPaint]], current: StrandPaint, count: np.ndarray,
-          drawn: np.ndarray) -> tuple[int, object, StrandPaint | None]:
-    """The trial (its gain, value and painting) that gains most over ``current``; ``trials`` are
-    (how far it is from the strand as fitted, value, painting), taken nearest first so a farther
-    change must gain more. Gain 0 and no painting where none gains."""
+          drawn: np.ndarray, need=lambda value: MIN_GAIN_PX) -> tuple[int, object, StrandPaint | None]:
+    """The trial (its gain, value and painting) that gains most over ``current`` of those that
+    gain the pixels they need (``need(value)``); ``trials`` are (how far it is from the strand as
+    fitted, value, painting), taken nearest first so a farther change must gain more. Gain 0 and
+    no painting where none does."""
     best = (0, None, None)
     for _, value, painting in sorted(trials, key=lambda trial: trial[0]):
         g = _gain(current, painting, count, drawn)
-        if g > best[0]:
+        if g > best[0] and g >= need(value):
             best = (g, value, painting)
     return best
 
 
 def _greedy(trials: dict[int, list[tuple[float, object, StrandPaint]]], paint: dict[int, StrandPaint],
-            count: np.ndarray, drawn: np.ndarray) -> dict[int, object]:
+            count: np.ndarray, drawn: np.ndarray, need=lambda s, value: MIN_GAIN_PX) -> dict[int, object]:
     """Each strand's value among its ``trials`` (as :func:`_best` takes them), the change that
-    gains most taken first, and none that gains under :data:`MIN_GAIN_PX`. A strand's gain is
-    worked out again against the others as they stand before it is taken (its neighbours may
-    since have covered what it would), and after each change taken every strand whose trials
+    gains most taken first, and none that gains less than ``need(strand, value)`` pixels (at least
+    :data:`MIN_GAIN_PX`). A strand's gain is worked out again against the others as they stand
+    before it is taken (its neighbours may since have covered what it would), and after each change taken every strand whose trials
     reach the pixels it changed is scored again and queued at its new gain: of two tips straying
     over the same pixels, the second gains only once the first is cut. ``paint`` and ``count``
     are updated to the changes taken."""
     reach = {s: _reach([paint[s]] + [p for _, _, p in tr]) for s, tr in trials.items() if tr}
-    heap = [(-_best(trials[s], paint[s], count, drawn)[0], s) for s in reach]
+    def best(s):
+        return _best(trials[s], paint[s], count, drawn, lambda value: need(s, value))
+
+    heap = [(-best(s)[0], s) for s in reach]
     heapq.heapify(heap)
     chosen = {}
     while heap and -heap[0][0] >= MIN_GAIN_PX:
         _, s = heapq.heappop(heap)
         if s in chosen:  # a stale entry of a strand already changed
             continue
-        gain, value, painting = _best(trials[s], paint[s], count, drawn)
+        gain, value, painting = best(s)
         if heap and gain < -heap[0][0]:
             heapq.heappush(heap, (-gain, s))  # no longer the best: back in line at its gain now
             continue
@@ -148,7 +191,7 @@ def _greedy(trials: dict[int, list[tuple[float, object, StrandPaint]]], paint: d
         chosen[s] = value
         for n, box in reach.items():
             if n not in chosen and _meet(box, changed):
-                heapq.heappush(heap, (-_best(trials[n], paint[n], count, drawn)[0], n))
+                heapq.heappush(heap, (-best(n)[0], n))
     return chosen
 
 
@@ -161,16 +204,26 @@ def _paint_all(camera: Camera, positions: list[np.ndarray], widths: list[np.ndar
     return [StrandPaint(uv[a:b], r[a:b], z[a:b], head_z) for a, b in zip(ends[:-1], ends[1:])]
 
 
+class TipTrims(NamedTuple):
+    """What :func:`tip_cuts` chose for every strand (1, 0 and 1 where it left one alone), and
+    the painted hair's IoU with the drawn hair before and after."""
+    keep: np.ndarray  # share of its length kept (over 1: drawn out)
+    sway_px: np.ndarray  # sideways shift of its tip, drawing pixels (sway_strands)
+    sway_ramp: np.ndarray  # the shift's power of the arc-length share
+    scale: np.ndarray  # share of its width
+    iou_before: float
+    iou_after: float
+
+
 def tip_cuts(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np.ndarray,
-             min_length: float = 0.0, max_length: float = np.inf
-             ) -> tuple[np.ndarray, np.ndarray, float, float]:
-    """Each strand's share of its length to keep (1: as it is, over 1: drawn out) and then of
-    its width, ``camera`` seeing the drawing whose hair mask is ``hair_mask``, and the painted
-    hair's IoU with the mask before and after. The changes are taken best first, each against the
-    others as they stand (:func:`_greedy`), so of two strands whose tips stray over the same
-    pixels one is cut, then the other where that still gains. None is cut
-    shorter than ``min_length``, or drawn out longer than ``max_length`` or into the head; only
-    strands that show hair outside the drawn silhouette are tried shorter."""
+             min_length: float = 0.0, max_length: float = np.inf) -> TipTrims:
+    """Each strand's share of its length to keep (1: as it is, over 1: drawn out), then its
+    tip's sideways shift and then its width, ``camera`` seeing the drawing whose hair mask is
+    ``hair_mask``. The changes are taken best first, each against the others as they stand
+    (:func:`_greedy`), so of two strands whose tips stray over the same pixels one is cut, then
+    the other where that still gains. None is cut shorter than ``min_length``, drawn out longer
+    than ``max_length``, or drawn or shifted into the head; only strands that show hair outside
+    the drawn silhouette are tried shorter."""
     drawn = np.asarray(hair_mask, bool)
     head_z, _ = head_hits(layout, camera)
     parts = particles_jit(layout, hair)
@@ -189,67 +242,119 @@ def tip_cuts(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np
         paint[s].add_to(count, 1)
     before = iou(count > 0, drawn)
 
-    # Lengths: each strand's particles at the same fractions of a shorter or longer stretch of its
-    # curve, every trial of every strand in one projection.
-    tried = []  # (strand, share of its length, particle positions)
-    for s in strands:
-        shows_stray = np.any(paint[s].mask & ~drawn[paint[s].box])
-        for k in (list(KEEP) if shows_stray else []) + list(EXTEND):
-            if not min_length <= k * cum[s, -1] <= max_length:
-                continue
-            q = along_curve(curve[s], cum[s], t[span[s]] * k * cum[s, -1])
-            added = t[span[s]] * k > 1.0  # what a longer strand adds must not enter the head
-            if np.all(np.linalg.norm(q[added] - centre, axis=1) >= radius):
-                tried.append((s, k, q))
-    keep = np.ones(layout.n_strands)
-    position = {s: np.asarray(parts.position[span[s]], np.float64) for s in strands}  # at the chosen length
-    if tried:
-        paintings = _paint_all(camera, [q for _, _, q in tried], [widths[s] * f[span[s]] for s, _, _ in tried],
-                               head_z)
-        trials = {s: [] for s in strands}
-        for (s, k, _), painting in zip(tried, paintings):
-            trials[s].append((abs(k - 1.0), k, painting))
-        for s, k in _greedy(trials, paint, count, drawn).items():
-            keep[s] = k
-            position[s] = next(q for ss, kk, q in tried if ss == s and kk == k)
+    def outside_head(q):
+        return np.linalg.norm(q - centre, axis=1) >= radius
 
-    # Widths, each strand at its chosen length or (where that changed) at its own: a strand drawn
-    # wider than it was fitted can also look longer, and is then better widened than drawn out.
-    scale = np.ones(layout.n_strands)
+    def shaped(s, k, px, ramp):
+        """Strand ``s``'s particles cut (or drawn out) to ``k`` of its length and its tip then
+        moved ``px`` sideways (as :func:`cut_strands` and :func:`sway_strands` do it to the
+        control points), or None where that takes one into the head that was not there."""
+        at = t[span[s]] * k * cum[s, -1]
+        base = along_curve(curve[s], cum[s], at)
+        q = base
+        if px != 0.0:
+            kept = along_curve(curve[s], cum[s], cum[s] * k) if k != 1.0 else curve[s]
+            moved = kept + px * (cum[s] / cum[s, -1])[:, None] ** ramp * sideways(camera, kept)
+            length = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(moved, axis=0), axis=1))])
+            q = along_curve(moved, length, t[span[s]] * length[-1])
+        # What a longer strand adds, and any particle moved, stays out of the head.
+        allowed = outside_head(q) | (~outside_head(base) & (t[span[s]] * k <= 1.0))
+        return q if np.all(allowed) else None
+
+    def need(s, v):  # a change of a strand's sideways shift must gain more (SWAY_MIN_GAIN_PX)
+        return SWAY_MIN_GAIN_PX if v[1:3] != shape[s][1:3] else MIN_GAIN_PX
+
+    def take(tried, distance):
+        """Paint ``tried`` (strand, value, particle positions, billboard widths) in one
+        projection, and the value each strand takes (:func:`_greedy`), ``distance(value)`` how
+        far one is from the strand as it stands."""
+        if not tried:
+            return {}
+        paintings = _paint_all(camera, [q for _, _, q, _ in tried], [w for _, _, _, w in tried], head_z)
+        trials = {s: [] for s in strands}
+        for (s, value, _, _), painting in zip(tried, paintings):
+            trials[s].append((distance(value), value, painting))
+        return _greedy(trials, paint, count, drawn, need)
+
+    def change(v):  # how far a shape (share kept, sideways px, its ramp) is from the strand as fitted;
+        # a bend of the tip is less of a change than a turn of the whole strand by as much
+        return abs(v[0] - 1.0) + abs(v[1]) / SWAY_PX[-1] / v[2]
+
+    lengths = {s: (list(KEEP) if np.any(paint[s].mask & ~drawn[paint[s].box]) else []) + list(EXTEND)
+               for s in strands}  # shorter only where the strand shows hair outside the drawn silhouette
+    lengths = {s: [k for k in ks if min_length <= k * cum[s, -1] <= max_length] for s, ks in lengths.items()}
+    sways = [(float(px), ramp) for ramp in SWAY_RAMPS for px in np.concatenate([-SWAY_PX, SWAY_PX])]
     fitted = {s: np.asarray(parts.position[span[s]], np.float64) for s in strands}
-    tried = [(s, k, w) for s in strands for k in sorted({keep[s], 1.0}) for w in WIDEN]
-    paintings = _paint_all(camera, [position[s] if k == keep[s] else fitted[s] for s, k, _ in tried],
-                           [w * widths[s] * f[span[s]] for s, _, w in tried], head_z)
-    trials = {s: [] for s in strands}
-    for (s, k, w), painting in zip(tried, paintings):
-        trials[s].append((abs(k - 1.0) + abs(w - 1.0), (k, w), painting))
-    for s, (k, w) in _greedy(trials, paint, count, drawn).items():
-        keep[s], scale[s] = k, w
-    return keep, scale, before, iou(count > 0, drawn)
+    shape = {s: (1.0, 0.0, 1.0) for s in strands}
+    position = dict(fitted)
+
+    def trial_shapes(candidates):
+        tried = []
+        for s, values in candidates.items():
+            for v in values:
+                q = shaped(s, *v)
+                if q is not None:
+                    tried.append((s, v, q, widths[s] * f[span[s]]))
+        return tried
+
+    # Lengths or sideways shifts, each strand's best of either; then the other kind for the
+    # strands that changed (a cut strand shifted, a shifted one cut or drawn out), every trial of
+    # a pass in one projection.
+    first = trial_shapes({s: [(k, 0.0, 1.0) for k in lengths[s]] + [(1.0, px, r) for px, r in sways]
+                          for s in strands})
+    for s, v in take(first, change).items():
+        shape[s], position[s] = v, next(q for ss, vv, q, _ in first if ss == s and vv == v)
+    second = trial_shapes({s: [(k, px, r) for px, r in sways] if k != 1.0 else [(kk, px, r) for kk in lengths[s]]
+                           for s, (k, px, r) in shape.items() if shape[s] != (1.0, 0.0, 1.0)})
+    for s, v in take(second, change).items():
+        shape[s], position[s] = v, next(q for ss, vv, q, _ in second if ss == s and vv == v)
+
+    # Widths, each strand as now chosen or (where that changed it) as fitted: a strand drawn
+    # wider than it was fitted can also look longer, and is then better widened than drawn out.
+    tried = []
+    for s in strands:
+        for v in sorted({shape[s], (1.0, 0.0, 1.0)}):
+            q = position[s] if v == shape[s] else fitted[s]
+            tried += [(s, (*v, w), q, w * widths[s] * f[span[s]]) for w in WIDEN]
+    keep, sway_px, sway_ramp = (np.array([shape.get(s, (1.0, 0.0, 1.0))[i] for s in range(layout.n_strands)])
+                                for i in range(3))
+    scale = np.ones(layout.n_strands)
+    for s, (k, px, ramp, w) in take(tried, lambda v: change(v) + abs(v[3] - 1.0)).items():
+        keep[s], sway_px[s], sway_ramp[s], scale[s] = k, px, ramp, w
+    return TipTrims(keep, sway_px, sway_ramp, scale, before, iou(count > 0, drawn))
 
 
 def trim_tips(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np.ndarray,
               initial: HairParams | None = None) -> tuple[HairParams, dict]:
-    """``hair`` with its strands' lengths and widths matched to the drawing (:func:`tip_cuts`),
-    seen by ``camera`` at the size of ``hair_mask`` (the drawing's), and what changed; no strand
-    gets shorter than :data:`SHORTEST` of the shortest strand of ``initial`` (the style the fit
-    started from; default ``hair``) or longer than :data:`LONGEST` of its longest."""
+    """``hair`` with its strands' lengths, tips and widths matched to the drawing
+    (:func:`tip_cuts`), seen by ``camera`` at the size of ``hair_mask`` (the drawing's), and what
+    changed; no strand gets shorter than :data:`SHORTEST` of the shortest strand of ``initial``
+    (the style the fit started from; default ``hair``) or longer than :data:`LONGEST` of its
+    longest."""
     lengths = strand_lengths(layout, hair if initial is None else initial)
     longest = LONGEST * float(lengths.max())
-    keep, scale, before, after = tip_cuts(layout, hair, camera, hair_mask, SHORTEST * float(lengths.min()), longest)
-    if np.any(keep != 1.0) or np.any(scale != 1.0):
-        points = cut_strands(hair.points, layout.counts, keep)
+    got = tip_cuts(layout, hair, camera, hair_mask, SHORTEST * float(lengths.min()), longest)
+    keep = got.keep
+    if np.any(keep != 1.0) or np.any(got.sway_px != 0.0) or np.any(got.scale != 1.0):
+        def shaped(keep):
+            return sway_strands(cut_strands(hair.points, layout.counts, keep), layout.counts, camera, got.sway_px,
+                                got.sway_ramp)
+
+        points = shaped(keep)
         # The spline through the points laid again is as long as the curve they were laid on only
         # to within a percent or so: a strand drawn out to the cap is brought back under it.
         _, cum = dense_curve(points, layout.counts, xp=np)
         over = (keep > 1.0) & (cum[:, -1] > longest)
         if np.any(over):
+            keep = keep.copy()
             keep[over] *= 0.99 * longest / cum[over, -1]
-            points = cut_strands(hair.points, layout.counts, keep)
+            points = shaped(keep)
         hair = HairParams(jnp.asarray(points, hair.points.dtype),
-                          jnp.asarray(np.asarray(hair.widths, np.float64) * scale, hair.widths.dtype))
+                          jnp.asarray(np.asarray(hair.widths, np.float64) * got.scale, hair.widths.dtype))
     info = {"strands_cut": int(np.sum(keep < 1.0)), "strands_drawn_out": int(np.sum(keep > 1.0)),
             "length_kept_min": float(keep.min()), "length_kept_max": float(keep.max()),
-            "strands_widened": int(np.sum(scale > 1.0)), "strands_narrowed": int(np.sum(scale < 1.0)),
-            "iou_before": before, "iou_after": after}
+            "strands_swayed": int(np.sum(got.sway_px != 0.0)),
+            "sway_px_max": float(np.abs(got.sway_px).max()),
+            "strands_widened": int(np.sum(got.scale > 1.0)), "strands_narrowed": int(np.sum(got.scale < 1.0)),
+            "iou_before": got.iou_before, "iou_after": got.iou_after}
     return hair, info

@@ -340,12 +340,12 @@ def test_tip_trim_cuts_back_what_the_drawing_does_not_show():
     drawn = mask(HairParams(jnp.asarray(trim.cut_strands(hair.points, layout.counts, keep), jnp.float32),
                             hair.widths))
     trimmed, info = trim.trim_tips(layout, hair, camera, drawn)
-    got = trim.tip_cuts(layout, hair, camera, drawn)[0]
+    got = trim.tip_cuts(layout, hair, camera, drawn).keep
     assert set(np.nonzero(got < 1.0)[0]) >= set(short) and info["strands_cut"] <= 4
     assert np.all((got[short] >= 0.7 - 0.05) & (got[short] <= 0.9))
     assert iou(mask(trimmed), drawn) > iou(mask(hair), drawn) + 0.005
     _, untouched = trim.trim_tips(layout, hair, camera, mask(hair))
-    assert untouched["strands_cut"] == untouched["strands_drawn_out"] == 0
+    assert untouched["strands_cut"] == untouched["strands_drawn_out"] == untouched["strands_swayed"] == 0
     assert untouched["strands_widened"] == untouched["strands_narrowed"] == 0
 
 
@@ -383,12 +383,54 @@ def test_tip_trim_draws_out_and_widens_what_the_drawing_shows_more_of():
     widths[wider] *= 1.25
     drawn = mask(HairParams(jnp.asarray(trim.cut_strands(hair.points, layout.counts, keep), jnp.float32),
                             jnp.asarray(widths, jnp.float32)))
-    got_keep, got_scale, _, _ = trim.tip_cuts(layout, hair, camera, drawn, max_length=np.inf)
+    got = trim.tip_cuts(layout, hair, camera, drawn, max_length=np.inf)
+    got_keep, got_scale = got.keep, got.scale
     assert np.all(got_keep[longer] >= 1.05) and np.sum(got_keep != 1.0) <= 4
     assert got_scale[wider] >= 1.1 and got_keep[wider] == 1.0
     trimmed, info = trim.trim_tips(layout, hair, camera, drawn)
     assert info["strands_drawn_out"] >= 2 and info["strands_widened"] >= 1
     assert iou(mask(trimmed), drawn) > iou(mask(hair), drawn) + 0.005
+
+
+def test_sideways_moves_a_point_one_pixel_across_the_strand_on_screen():
+    layout, hair, camera, _, _, _ = _long_template_view()
+    for s in (0, 7, 20):
+        c = int(layout.counts[s])
+        pts = np.asarray(hair.points, np.float64)[s, :c]
+        side = trim.sideways(camera, pts)
+        uv0, _ = camera.project(jnp.asarray(pts))
+        uv1, z1 = camera.project(jnp.asarray(pts + side))
+        step = np.asarray(uv1, np.float64) - np.asarray(uv0, np.float64)
+        chord = np.asarray(uv0[-1] - uv0[0], np.float64)
+        assert np.allclose(np.linalg.norm(step, axis=1), 1.0, atol=1e-3)
+        assert np.allclose(step @ chord, 0.0, atol=1e-3 * np.linalg.norm(chord))  # across it
+        assert np.allclose(np.asarray(z1), np.asarray(camera.project(jnp.asarray(pts))[1]), atol=1e-5)  # same depth
+
+
+def test_tip_trim_shifts_tips_to_where_the_drawing_shows_them():
+    """A drawing of the long template with two strands' tips shifted sideways, one bent at the
+    tip and one turned about its root: the trim shifts those two the same way (by about as
+    much) and few others, their roots stay, and the render matches the drawing better."""
+    layout, hair, camera, mask, _, tip_px = _long_template_view()
+    moved = np.argsort(tip_px)[-2:]
+    px, ramp = np.zeros(layout.n_strands), np.ones(layout.n_strands)
+    px[moved], ramp[moved] = (6.0, 5.0), (2.0, 1.0)
+    for s in moved:  # away from the head (a tip shifted into it is hidden there, and not tried)
+        c = int(layout.counts[s])
+        tip = np.asarray(hair.points, np.float64)[s, c - 1]
+        px[s] *= np.sign(trim.sideways(camera, np.asarray(hair.points, np.float64)[s, :c])[-1]
+                         @ (tip - np.asarray(layout.head_center, np.float64)))
+    drawn_points = trim.sway_strands(hair.points, layout.counts, camera, px, ramp)
+    old = np.asarray(hair.points, np.float64)
+    assert np.allclose(drawn_points[:, 0], old[:, 0]) and not np.allclose(drawn_points, old)
+    drawn = mask(HairParams(jnp.asarray(drawn_points, jnp.float32), hair.widths))
+    got = trim.tip_cuts(layout, hair, camera, drawn)
+    assert np.all(np.sign(got.sway_px[moved]) == np.sign(px[moved]))
+    assert np.all(np.abs(got.sway_px[moved] - px[moved]) <= 3.0) and np.sum(got.sway_px != 0) <= 5
+    trimmed, info = trim.trim_tips(layout, hair, camera, drawn)
+    assert info["strands_swayed"] >= 2
+    assert np.allclose(np.asarray(trimmed.points)[:, 0], old[:, 0], atol=1e-6)  # the roots stay
+    assert iou(mask(trimmed), drawn) > iou(mask(hair), drawn) + 0.003
 
 
 def _line_paint(x1: float, shape=(40, 70), y: float = 20.0, r: float = 3.0) -> footprints.StrandPaint:
@@ -431,12 +473,12 @@ def test_the_trim_neither_draws_a_strand_into_the_head_nor_past_the_longest():
     points[0, c - 2] = points[0, c - 1] - 0.05 * radius * towards
     points[0, c - 1] += 0.05 * radius * towards
     bent = HairParams(jnp.asarray(points, jnp.float32), hair.widths)
-    keep, _, _, _ = trim.tip_cuts(layout, bent, camera, everywhere)
+    keep = trim.tip_cuts(layout, bent, camera, everywhere).keep
     assert keep[0] <= 1.0 and np.sum(keep > 1.0) >= 3
     lengths = trim.strand_lengths(layout, hair)
     # The trials' own cap: given a longest length, no trial past it is taken.
     cap = 1.1 * float(np.median(lengths))
-    keep, _, _, _ = trim.tip_cuts(layout, hair, camera, everywhere, max_length=cap)
+    keep = trim.tip_cuts(layout, hair, camera, everywhere, max_length=cap).keep
     real = np.asarray(layout.real_strands)
     out = keep[real] > 1.0  # (strands already longer stay as they are)
     assert np.any(out) and np.all(keep[real][out] * lengths[out] <= cap + 1e-9)
