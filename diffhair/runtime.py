@@ -41,9 +41,17 @@ def keep_freed_memory() -> bool:
                ((_M_MMAP_THRESHOLD, 1 << 30), (_M_TRIM_THRESHOLD, 2**31 - 1), (_M_TOP_PAD, 64 << 20)))
 
 
+#: The compile cache's bound (JAX_COMPILATION_CACHE_MAX_SIZE, in bytes, overrides it). JAX keeps
+#: the cache under it by dropping the programs least recently used, and, once it has a bound,
+#: holds a file lock round every read and write: without one, a batch's workers (or two fits at
+#: once) can read an entry another process is still writing, and XLA aborts on it.
+CACHE_MAX_BYTES = 4 << 30
+
+
 def use_compile_cache() -> None:
-    """Keep compiled XLA programs between runs (DIFFHAIR_CACHE=off disables); with
-    DIFFHAIR_COMPILE_LOG set, also :func:`log_compiles` there."""
+    """Keep compiled XLA programs between runs (DIFFHAIR_CACHE=off disables), in a cache bounded
+    by :data:`CACHE_MAX_BYTES` and locked; with DIFFHAIR_COMPILE_LOG set, also
+    :func:`log_compiles` there."""
     if os.environ.get("DIFFHAIR_COMPILE_LOG"):
         log_compiles(os.environ["DIFFHAIR_COMPILE_LOG"])
     where = os.environ.get("DIFFHAIR_CACHE", str(Path.home() / ".cache" / "diffhair" / "xla"))
@@ -51,10 +59,37 @@ def use_compile_cache() -> None:
         return
     import jax
 
+    bound = int(os.environ.get("JAX_COMPILATION_CACHE_MAX_SIZE", CACHE_MAX_BYTES))
+    if bound > 0:
+        stamp_unstamped_entries(where)
+    jax.config.update("jax_compilation_cache_max_size", bound)
     jax.config.update("jax_compilation_cache_dir", where)
     # Every program, the small ones too: a fit compiles some 250 programs of under a second
     # (operations on arrays outside the compiled steps), 10 to 25 s in all on 2 cores.
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
+
+
+def stamp_unstamped_entries(folder: str | os.PathLike) -> int:
+    """Give every entry of the compile cache in ``folder`` that has none the last-use stamp
+    that JAX's bounded cache keeps beside each (``KEY-atime`` beside ``KEY-cache``), and return
+    how many. An unbounded cache (diffhair before it bounded its own, or another tool's) writes
+    none, and a bounded one fails every write while any entry lacks it ("Error writing
+    persistent compilation cache entry")."""
+    import time
+
+    from filelock import FileLock
+
+    folder = Path(folder)
+    if not folder.is_dir():
+        return 0
+    stamped = 0
+    with FileLock(folder / ".lockfile"):  # the lock JAX's cache takes
+        for entry in folder.glob("*-cache"):
+            stamp = entry.with_name(entry.name[: -len("-cache")] + "-atime")
+            if not stamp.exists():
+                stamp.write_bytes(time.time_ns().to_bytes(8, "little"))
+                stamped += 1
+    return stamped
 
 
 _COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"

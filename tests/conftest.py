@@ -10,10 +10,6 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 if "DIFFHAIR_CACHE" not in os.environ:
     os.environ["DIFFHAIR_CACHE"] = tempfile.mkdtemp(prefix="diffhair-test-xla-")
     atexit.register(shutil.rmtree, os.environ["DIFFHAIR_CACHE"], ignore_errors=True)
-# A size limit turns on JAX's file lock round the cache's reads and writes (it needs filelock):
-# without it a worker can read an entry another process is still writing, and XLA aborts.
-# Set in the environment, so the CLI runs the tests start lock it too.
-os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(16 << 30))
 # XLA compiles a module in one piece rather than in parallel parts (set in the environment, so
 # the CLI runs the tests start compile the same way). It was set against the workers' crashes
 # inside XLA; their cause was the limit on memory mappings (pytest_runtest_logfinish below), which

@@ -92,3 +92,32 @@ def test_compiles_are_logged_by_program_and_test_and_reported(tmp_path):
     assert "| jit(<lambda>) | 1 |" in out and "| tests/test_x.py::test_y | " in out
     empty = subprocess.run(report + [str(tmp_path)], capture_output=True, text=True)
     assert empty.returncode == 1 and "no compiles logged" in empty.stdout
+
+
+_CACHED = """
+import jax, jax.numpy as jnp
+from diffhair.runtime import use_compile_cache
+use_compile_cache()
+print(float(jax.jit(lambda x: jnp.sin(x) * 3.0 + x)(jnp.float32(0.5))))
+"""
+
+
+def test_the_compile_cache_is_bounded_and_takes_in_entries_an_unbounded_one_left(tmp_path):
+    """The compile cache has a bound (so JAX locks it round every read and write, and a batch's
+    workers never read a torn entry). A cache an unbounded run left (entries with no last-use
+    stamp) is stamped first, and the bounded run then writes its programs there, each with its
+    stamp, without JAX's "Error writing persistent compilation cache entry"."""
+    from diffhair.runtime import stamp_unstamped_entries
+
+    old = tmp_path / "jit_old-0123-cache"
+    old.write_bytes(b"an entry of an unbounded run")
+    env = {**os.environ, "DIFFHAIR_CACHE": str(tmp_path), "JAX_PLATFORMS": "cpu"}
+    env.pop("JAX_COMPILATION_CACHE_MAX_SIZE", None)  # the product's own bound
+    run = subprocess.run([sys.executable, "-c", _CACHED], env=env, capture_output=True, text=True, check=True)
+    assert "Error writing persistent compilation cache" not in run.stderr, run.stderr
+    entries = sorted(p.name for p in tmp_path.glob("*-cache"))
+    assert len(entries) >= 2 and (tmp_path / "jit_old-0123-atime").exists()
+    assert all((tmp_path / (e[: -len("-cache")] + "-atime")).exists() for e in entries)
+    assert stamp_unstamped_entries(tmp_path) == 0
+    (tmp_path / "jit_old-0123-atime").unlink()
+    assert stamp_unstamped_entries(tmp_path) == 1 and stamp_unstamped_entries(tmp_path / "none") == 0
