@@ -136,8 +136,8 @@ def _parser() -> argparse.ArgumentParser:
     ev = sub.add_parser("eval", help="the generated-drawing benchmark: fit drawings with known hair, score them")
     ev.add_argument("--generated", type=int, required=True, metavar="N", help="how many drawings")
     ev.add_argument("--seed", type=int, default=4000,
-                    help="first drawing's seed (default 4000, not yet looked at; below 1000 are for tuning: "
-                         "docs/fitting.md)")
+                    help="first drawing's seed (default 4000; below 1000 are for tuning, and docs/fitting.md "
+                         "lists the held-out ranges already reported)")
     ev.add_argument("--out", default="diffhair-eval", metavar="DIR", help="output folder (default diffhair-eval)")
     ev.add_argument("--mode", choices=("color", "lines"), default="color", help="cel drawings or line art")
     ev.add_argument("--given", choices=("truth", "auto"), default="truth",
