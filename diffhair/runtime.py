@@ -83,12 +83,15 @@ def stamp_unstamped_entries(folder: str | os.PathLike) -> int:
     if not folder.is_dir():
         return 0
     stamped = 0
-    with FileLock(folder / ".lockfile"):  # the lock JAX's cache takes
-        for entry in folder.glob("*-cache"):
-            stamp = entry.with_name(entry.name[: -len("-cache")] + "-atime")
-            if not stamp.exists():
-                stamp.write_bytes(time.time_ns().to_bytes(8, "little"))
-                stamped += 1
+    try:
+        with FileLock(folder / ".lockfile"):  # the lock JAX's cache takes
+            for entry in folder.glob("*-cache"):
+                stamp = entry.with_name(entry.name[: -len("-cache")] + "-atime")
+                if not stamp.exists():
+                    stamp.write_bytes(time.time_ns().to_bytes(8, "little"))
+                    stamped += 1
+    except OSError:  # a cache one cannot write to: JAX warns of that itself, and reads it still
+        pass
     return stamped
 
 

@@ -121,3 +121,15 @@ def test_the_compile_cache_is_bounded_and_takes_in_entries_an_unbounded_one_left
     assert stamp_unstamped_entries(tmp_path) == 0
     (tmp_path / "jit_old-0123-atime").unlink()
     assert stamp_unstamped_entries(tmp_path) == 1 and stamp_unstamped_entries(tmp_path / "none") == 0
+
+
+def test_a_compile_cache_one_cannot_lock_or_write_to_is_not_an_error(tmp_path):
+    """The stamping needs the cache's lock and write access; without them (here the lock's path
+    is a folder, which even root cannot open as a file) it stamps nothing and says nothing, and
+    JAX goes on reading the cache."""
+    from diffhair.runtime import stamp_unstamped_entries
+
+    (tmp_path / "jit_old-0123-cache").write_bytes(b"entry")
+    (tmp_path / ".lockfile").mkdir()
+    assert stamp_unstamped_entries(tmp_path) == 0
+    assert not (tmp_path / "jit_old-0123-atime").exists()
