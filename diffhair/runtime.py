@@ -61,7 +61,10 @@ def use_compile_cache() -> None:
 
     bound = int(os.environ.get("JAX_COMPILATION_CACHE_MAX_SIZE", CACHE_MAX_BYTES))
     if bound > 0:
-        stamp_unstamped_entries(where)
+        try:
+            stamp_unstamped_entries(where)
+        except OSError:  # a cache one cannot lock or write to: read it unlocked, as JAX does unbounded
+            bound = -1
     jax.config.update("jax_compilation_cache_max_size", bound)
     jax.config.update("jax_compilation_cache_dir", where)
     # Every program, the small ones too: a fit compiles some 250 programs of under a second
@@ -74,7 +77,7 @@ def stamp_unstamped_entries(folder: str | os.PathLike) -> int:
     that JAX's bounded cache keeps beside each (``KEY-atime`` beside ``KEY-cache``), and return
     how many. An unbounded cache (diffhair before it bounded its own, or another tool's) writes
     none, and a bounded one fails every write while any entry lacks it ("Error writing
-    persistent compilation cache entry")."""
+    persistent compilation cache entry"). OSError where the folder cannot be locked or written."""
     import time
 
     from filelock import FileLock
@@ -83,15 +86,12 @@ def stamp_unstamped_entries(folder: str | os.PathLike) -> int:
     if not folder.is_dir():
         return 0
     stamped = 0
-    try:
-        with FileLock(folder / ".lockfile"):  # the lock JAX's cache takes
-            for entry in folder.glob("*-cache"):
-                stamp = entry.with_name(entry.name[: -len("-cache")] + "-atime")
-                if not stamp.exists():
-                    stamp.write_bytes(time.time_ns().to_bytes(8, "little"))
-                    stamped += 1
-    except OSError:  # a cache one cannot write to: JAX warns of that itself, and reads it still
-        pass
+    with FileLock(folder / ".lockfile"):  # the lock JAX's cache takes
+        for entry in folder.glob("*-cache"):
+            stamp = entry.with_name(entry.name[: -len("-cache")] + "-atime")
+            if not stamp.exists():
+                stamp.write_bytes(time.time_ns().to_bytes(8, "little"))
+                stamped += 1
     return stamped
 
 

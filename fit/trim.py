@@ -248,14 +248,19 @@ def tip_cuts(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np
     def shaped(s, k, px, ramp):
         """Strand ``s``'s particles cut (or drawn out) to ``k`` of its length and its tip then
         moved ``px`` sideways (as :func:`cut_strands` and :func:`sway_strands` do it to the
-        control points), or None where that takes one into the head that was not there."""
+        control points), or None where that takes one into the head that was not there or the
+        shift makes it longer than ``max_length``."""
         at = t[span[s]] * k * cum[s, -1]
         base = along_curve(curve[s], cum[s], at)
         q = base
         if px != 0.0:
-            kept = along_curve(curve[s], cum[s], cum[s] * k) if k != 1.0 else curve[s]
+            # Resampled even at k 1: a padded strand's samples past its tip loop out to the ghost
+            # point and back (its arc length is flat there), and would be shifted and laid on too.
+            kept = along_curve(curve[s], cum[s], cum[s] * k)
             moved = kept + px * (cum[s] / cum[s, -1])[:, None] ** ramp * sideways(camera, kept)
             length = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(moved, axis=0), axis=1))])
+            if length[-1] > max(max_length, k * cum[s, -1]):  # shifted past the length cap
+                return None
             q = along_curve(moved, length, t[span[s]] * length[-1])
         # What a longer strand adds, and any particle moved, stays out of the head.
         allowed = outside_head(q) | (~outside_head(base) & (t[span[s]] * k <= 1.0))
@@ -344,7 +349,7 @@ def trim_tips(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: n
         # The spline through the points laid again is as long as the curve they were laid on only
         # to within a percent or so: a strand drawn out to the cap is brought back under it.
         _, cum = dense_curve(points, layout.counts, xp=np)
-        over = (keep > 1.0) & (cum[:, -1] > longest)
+        over = ((keep > 1.0) | (got.sway_px != 0.0)) & (cum[:, -1] > longest)  # a shift lengthens it too
         if np.any(over):
             keep = keep.copy()
             keep[over] *= 0.99 * longest / cum[over, -1]

@@ -407,11 +407,20 @@ def test_sideways_moves_a_point_one_pixel_across_the_strand_on_screen():
         assert np.allclose(np.asarray(z1), np.asarray(camera.project(jnp.asarray(pts))[1]), atol=1e-5)  # same depth
 
 
-def test_tip_trim_shifts_tips_to_where_the_drawing_shows_them():
+@pytest.mark.parametrize("padded", [False, True])
+def test_tip_trim_shifts_tips_to_where_the_drawing_shows_them(padded):
     """A drawing of the long template with two strands' tips shifted sideways, one bent at the
     tip and one turned about its root: the trim shifts those two the same way (by about as
-    much) and few others, their roots stay, and the render matches the drawing better."""
+    much) and few others, their roots stay, and the render matches the drawing better; also
+    with the model padded to more control points a strand, as a fit pads its candidates."""
     layout, hair, camera, mask, _, tip_px = _long_template_view()
+    if padded:
+        layout, hair = pad_model(layout, hair, layout.n_strands, hair.points.shape[1] + 3, layout.n_specular)
+        render = Renderer(layout, camera.width, camera.height)
+        style = template("long")
+
+        def mask(h):
+            return np.asarray(render(h, *_shading_and(camera, style)).coverage) > 0.5
     moved = np.argsort(tip_px)[-2:]
     px, ramp = np.zeros(layout.n_strands), np.ones(layout.n_strands)
     px[moved], ramp[moved] = (6.0, 5.0), (2.0, 1.0)

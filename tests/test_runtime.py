@@ -123,13 +123,18 @@ def test_the_compile_cache_is_bounded_and_takes_in_entries_an_unbounded_one_left
     assert stamp_unstamped_entries(tmp_path) == 1 and stamp_unstamped_entries(tmp_path / "none") == 0
 
 
-def test_a_compile_cache_one_cannot_lock_or_write_to_is_not_an_error(tmp_path):
-    """The stamping needs the cache's lock and write access; without them (here the lock's path
-    is a folder, which even root cannot open as a file) it stamps nothing and says nothing, and
-    JAX goes on reading the cache."""
+def test_a_compile_cache_one_cannot_lock_is_read_unlocked(tmp_path):
+    """Where the cache cannot be locked (here the lock's path is a folder, which even root cannot
+    open as a file) the stamping says so, and a run reads and writes the cache unlocked, as an
+    unbounded cache does, without JAX's warnings of entries it could not read or write."""
     from diffhair.runtime import stamp_unstamped_entries
 
-    (tmp_path / "jit_old-0123-cache").write_bytes(b"entry")
+    env = {**os.environ, "DIFFHAIR_CACHE": str(tmp_path), "JAX_PLATFORMS": "cpu", "JAX_COMPILATION_CACHE_MAX_SIZE": "-1"}
+    subprocess.run([sys.executable, "-c", _CACHED], env=env, capture_output=True, text=True, check=True)
+    (tmp_path / ".lockfile").unlink(missing_ok=True)
     (tmp_path / ".lockfile").mkdir()
-    assert stamp_unstamped_entries(tmp_path) == 0
-    assert not (tmp_path / "jit_old-0123-atime").exists()
+    with pytest.raises(OSError):
+        stamp_unstamped_entries(tmp_path)
+    env.pop("JAX_COMPILATION_CACHE_MAX_SIZE")
+    run = subprocess.run([sys.executable, "-c", _CACHED], env=env, capture_output=True, text=True, check=True)
+    assert "persistent compilation cache" not in run.stderr, run.stderr
