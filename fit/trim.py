@@ -35,10 +35,11 @@ from .metrics import iou
 #: shorter than half: a drawing shows where hair ends, not that half a strand is missing.
 KEEP = np.linspace(0.5, 0.95, 10)
 EXTEND = np.array([1.05, 1.1, 1.15, 1.2])
-#: The sideways shifts (drawing pixels, either way) a strand's tip is tried at once its length is
-#: chosen, the shift growing from the root by the arc-length share to each power of SWAY_RAMPS
-#: (1: a turn about the root, 2: a bend of the tip): a fringe's points and the edges of side
-#: locks end up a few pixels beside the drawn ones, which no length or width moves.
+#: The sideways shifts (drawing pixels, either way) a strand's tip is tried at, beside the
+#: lengths, the shift growing from the root by the arc-length share to each power of SWAY_RAMPS
+#: (1: a turn about the root, 3: a bend of the tip): a fringe's points and the edges of side
+#: locks end up a few pixels beside the drawn ones, which no length or width moves (tuned on
+#: generated seeds 20 to 31: docs/fitting.md, "The trim's sideways shifts").
 SWAY_PX = np.array([2.0, 4.0, 7.0, 11.0, 16.0, 24.0])
 SWAY_RAMPS = (1.0, 3.0)
 #: The widths (shares of its fitted width) a strand is tried at, once its length is chosen.
