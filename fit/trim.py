@@ -1,14 +1,15 @@
-"""Tip trimming: strand lengths and widths matched to the drawing at its own resolution.
+"""Tip trimming: strand lengths, tips and widths matched to the drawing at its own resolution.
 
 The gradient fit works at a few hundred pixels, where a strand's tapering tip is thinner than a
 pixel: its coverage barely registers, so tips that stray past the drawn silhouette (below the
 chin, past the points of a fringe) survive the fit, and tips that stop short of it leave the
 gaps between tapering points uncovered (most of all where drawn hair runs on behind clothes or a
-hand and ends there bluntly). At the drawing's resolution both show. After the fit, each strand
-is tried at a few other lengths, painted as its segment splats at the drawing's size (as
-:mod:`~diffhair.fit.footprints` paints them), and the length that matches the drawn hair best is
-kept; then, the same way, a few sideways shifts of its tip and a few other widths. A shorter strand is its old curve's first part, a
-longer one its old curve drawn on straight along its tip's direction, its control points laid
+hand and ends there bluntly), and so do tips a few pixels beside the drawn ones. At the
+drawing's resolution all of these show. After the fit, each strand is tried at a few other
+lengths and with its tip shifted a few pixels sideways, painted as its segment splats at the
+drawing's size (as :mod:`~diffhair.fit.footprints` paints them), and the shape that matches the
+drawn hair best is kept; then, the same way, a few other widths. A shorter strand is its old
+curve's first part, a longer one its old curve drawn on straight along its tip's direction, its control points laid
 again along it: the same number of points, the paper's width profile tapering to the new tip (so
 the rest of the strand narrows or widens too, which the painting counts). A shifted one has its
 points moved across its chord on screen, in the image plane, by a share of the shift that grows
