@@ -247,6 +247,18 @@ def tip_cuts(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np
     def outside_head(q):
         return np.linalg.norm(q - centre, axis=1) >= radius
 
+    kept_curves = {}
+
+    def kept_and_side(s, k):
+        """Strand ``s``'s curve cut (or drawn out) to ``k`` of its length and its one-pixel
+        sideways offsets, worked out once for all the shifts tried at that length. Resampled even
+        at k 1: a padded strand's samples past its tip loop out to the ghost point and back (its
+        arc length is flat there), and would be shifted and laid on too."""
+        if (s, k) not in kept_curves:
+            kept = along_curve(curve[s], cum[s], cum[s] * k)
+            kept_curves[s, k] = kept, sideways(camera, kept)
+        return kept_curves[s, k]
+
     def shaped(s, k, px, ramp):
         """Strand ``s``'s particles cut (or drawn out) to ``k`` of its length and its tip then
         moved ``px`` sideways (as :func:`cut_strands` and :func:`sway_strands` do it to the
@@ -256,10 +268,8 @@ def tip_cuts(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np
         base = along_curve(curve[s], cum[s], at)
         q = base
         if px != 0.0:
-            # Resampled even at k 1: a padded strand's samples past its tip loop out to the ghost
-            # point and back (its arc length is flat there), and would be shifted and laid on too.
-            kept = along_curve(curve[s], cum[s], cum[s] * k)
-            moved = kept + px * (cum[s] / cum[s, -1])[:, None] ** ramp * sideways(camera, kept)
+            kept, side = kept_and_side(s, k)
+            moved = kept + px * (cum[s] / cum[s, -1])[:, None] ** ramp * side
             length = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(moved, axis=0), axis=1))])
             if length[-1] > max(max_length, k * cum[s, -1]):  # shifted past the length cap
                 return None
