@@ -71,8 +71,9 @@ def _within(ox, oy, dx, dy, r, dr) -> np.ndarray:
     return (ox - u * dx) ** 2 + (oy - u * dy) ** 2 <= rr * rr
 
 
-#: At most this many (splat, pixel) pairs are tested at once: bounded memory on wide strands.
-PAIRS_PER_CHUNK = 1 << 21
+#: At most this many (splat, pixel) pairs are tested at once: bounded memory on wide strands, and
+#: chunks that stay in the processor's cache (1 << 21 took three times as long as this).
+PAIRS_PER_CHUNK = 1 << 15
 
 
 def covered_pixels(uv: np.ndarray, r: np.ndarray, nxt: np.ndarray, splats: np.ndarray,
@@ -84,8 +85,10 @@ def covered_pixels(uv: np.ndarray, r: np.ndarray, nxt: np.ndarray, splats: np.nd
     fit's host time in the interpreter."""
     x0, y0, x1, y1 = box
     d, dr = uv[nxt] - uv, r[nxt] - r
-    reach = np.maximum(r, r[nxt])[:, None]
-    lo, hi = np.minimum(uv, uv[nxt]) - reach, np.maximum(uv, uv[nxt]) + reach
+    # The box of the two end discs: each disc between them (centre and radius both linear in u)
+    # lies inside it.
+    lo = np.minimum(uv - r[:, None], uv[nxt] - r[nxt, None])
+    hi = np.maximum(uv + r[:, None], uv[nxt] + r[nxt, None])
     # Clipped before the cast, so splats far off the image give no huge integers; int() rounds
     # toward zero as the cast does.
     bx0 = np.maximum(np.clip(lo[splats, 0], -1, x1).astype(np.int64), x0)
@@ -136,23 +139,54 @@ def particle_footprints(layout: HairLayout, hair: HairParams, camera: Camera) ->
 
 class StrandPaint:
     """A strand's segment splats painted into a box of the image: which pixels of it they show in
-    front of the head (:func:`covered_pixels`)."""
+    front of the head (:func:`covered_pixels`). ``paint_strands`` paints many at once."""
 
     def __init__(self, uv, r, z, head_z: np.ndarray):
-        h, w = head_z.shape
-        self.y0, self.x0 = max(int(np.min(uv[:, 1] - r)), 0), max(int(np.min(uv[:, 0] - r)), 0)
-        y1, x1 = min(int(np.max(uv[:, 1] + r)) + 1, h), min(int(np.max(uv[:, 0] + r)) + 1, w)
-        if self.y0 >= y1 or self.x0 >= x1:
-            self.y0, self.x0, y1, x1 = 0, 0, 0, 0
-        self.mask = np.zeros((y1 - self.y0, x1 - self.x0), bool)
-        self.box = (slice(self.y0, y1), slice(self.x0, x1))
-        nxt = np.minimum(np.arange(len(r)) + 1, len(r) - 1)  # a strand's particles, root first
-        for i, ys, xs in covered_pixels(uv, r, nxt, np.nonzero(z > 0)[0], (self.x0, self.y0, x1, y1)):
-            front = z[i] < head_z[ys, xs]
-            self.mask[ys[front] - self.y0, xs[front] - self.x0] = True
+        (painted,) = paint_strands(uv, r, z, np.array([0, len(r)]), head_z)
+        self.y0, self.x0, self.mask, self.box = painted.y0, painted.x0, painted.mask, painted.box
+
+    @classmethod
+    def _of(cls, y0: int, x0: int, mask: np.ndarray) -> "StrandPaint":
+        paint = cls.__new__(cls)
+        paint.y0, paint.x0, paint.mask = y0, x0, mask
+        paint.box = (slice(y0, y0 + mask.shape[0]), slice(x0, x0 + mask.shape[1]))
+        return paint
 
     def add_to(self, count: np.ndarray, sign: int) -> None:
         count[self.box] += sign * self.mask
+
+
+def paint_strands(uv: np.ndarray, r: np.ndarray, z: np.ndarray, ends: np.ndarray, head_z: np.ndarray
+                  ) -> list[StrandPaint]:
+    """Strands of particles ``ends[k]:ends[k + 1]`` (root first), each painted on its own as
+    :class:`StrandPaint` paints one, all in one vectorised pass: the trim paints thousands of
+    trial strands, and one pass each spent most of its time in the interpreter. Each strand's box
+    holds its discs, so its capsules (their hull) too: testing them against the whole image
+    gives the pixels that testing them against their strand's box does."""
+    h, w = head_z.shape
+    ends = np.asarray(ends)
+    starts, stops = ends[:-1], ends[1:]
+    def whole(v, most):  # clipped before the cast, which rounds toward zero as int() does
+        return np.clip(v, -1, most).astype(np.int64)
+
+    y0 = np.maximum(whole(np.minimum.reduceat(uv[:, 1] - r, starts), h), 0)
+    x0 = np.maximum(whole(np.minimum.reduceat(uv[:, 0] - r, starts), w), 0)
+    y1 = np.minimum(whole(np.maximum.reduceat(uv[:, 1] + r, starts), h) + 1, h)
+    x1 = np.minimum(whole(np.maximum.reduceat(uv[:, 0] + r, starts), w) + 1, w)
+    empty = (y0 >= y1) | (x0 >= x1)
+    y0[empty], x0[empty], y1[empty], x1[empty] = 0, 0, 0, 0
+    bh, bw = y1 - y0, x1 - x0
+    base = np.concatenate([[0], np.cumsum(bh * bw)])
+    flat = np.zeros(base[-1], bool)
+    nxt = np.arange(len(r)) + 1
+    nxt[stops - 1] = stops - 1  # a strand's last particle is a disc
+    strand = np.repeat(np.arange(len(starts)), stops - starts)
+    for i, ys, xs in covered_pixels(uv, r, nxt, np.nonzero(z > 0)[0], (0, 0, w, h)):
+        front = z[i] < head_z[ys, xs]
+        k, ys, xs = strand[i[front]], ys[front], xs[front]
+        flat[base[k] + (ys - y0[k]) * bw[k] + xs - x0[k]] = True
+    return [StrandPaint._of(int(y0[k]), int(x0[k]), flat[base[k]:base[k + 1]].reshape(bh[k], bw[k]))
+            for k in range(len(starts))]
 
 
 def strand_paintings(layout: HairLayout, hair: HairParams, camera: Camera) -> dict[int, StrandPaint]:
@@ -160,9 +194,11 @@ def strand_paintings(layout: HairLayout, hair: HairParams, camera: Camera) -> di
     head_z, _ = head_hits(layout, camera)
     parts = particles_jit(layout, hair)
     uv, r, z = discs(camera, parts.position, parts.width)
-    return {int(s): StrandPaint(uv[sl], r[sl], z[sl], head_z)
-            for s in np.nonzero(layout.real_strands)[0]
-            for sl in [slice(layout.first[s], layout.first[s] + layout.size[s])]}
+    strands = np.nonzero(layout.real_strands)[0]
+    first, size = np.asarray(layout.first)[strands], np.asarray(layout.size)[strands]
+    index = np.concatenate([np.arange(a, a + n) for a, n in zip(first, size)])
+    ends = np.concatenate([[0], np.cumsum(size)])
+    return dict(zip(map(int, strands), paint_strands(uv[index], r[index], z[index], ends, head_z)))
 
 
 def exclusive_pixels(paint: dict[int, StrandPaint], shape: tuple[int, int]) -> dict[int, int]:

@@ -28,7 +28,7 @@ from diffhair.camera import Camera
 from diffhair.model import HairLayout, HairParams, particles_jit, width_profile
 from diffhair.spline import SAMPLES_PER_SEGMENT, dense_curve
 
-from .footprints import StrandPaint, discs, head_hits
+from .footprints import StrandPaint, discs, head_hits, paint_strands, strand_paintings
 from .metrics import iou
 
 #: The lengths (shares of its fitted length) a strand is tried at, shorter (only where it shows
@@ -202,8 +202,7 @@ def _paint_all(camera: Camera, positions: list[np.ndarray], widths: list[np.ndar
     """Strands of particles at ``positions`` with billboard ``widths`` (one array each), painted
     each on its own: one projection for all."""
     uv, r, z = discs(camera, np.concatenate(positions), np.concatenate(widths))
-    ends = np.cumsum([0] + [len(q) for q in positions])
-    return [StrandPaint(uv[a:b], r[a:b], z[a:b], head_z) for a, b in zip(ends[:-1], ends[1:])]
+    return paint_strands(uv, r, z, np.cumsum([0] + [len(q) for q in positions]), head_z)
 
 
 class TipTrims(NamedTuple):
@@ -229,7 +228,6 @@ def tip_cuts(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np
     drawn = np.asarray(hair_mask, bool)
     head_z, _ = head_hits(layout, camera)
     parts = particles_jit(layout, hair)
-    uv, r, z = discs(camera, parts.position, parts.width)
     points = np.asarray(hair.points, np.float64)
     curve, cum = dense_curve(points, layout.counts, xp=np)
     t = np.asarray(layout.t)
@@ -238,7 +236,7 @@ def tip_cuts(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np
     centre, radius = np.asarray(layout.head_center, np.float64), float(layout.head_radius)
     strands = list(np.nonzero(layout.real_strands)[0])
     span = {s: slice(layout.first[s], layout.first[s] + layout.size[s]) for s in strands}
-    paint = {s: StrandPaint(uv[span[s]], r[span[s]], z[span[s]], head_z) for s in strands}
+    paint = strand_paintings(layout, hair, camera)
     count = np.zeros(drawn.shape, np.int32)
     for s in strands:
         paint[s].add_to(count, 1)

@@ -264,7 +264,7 @@ def test_particle_footprints_are_the_splats_painted_one_by_one_in_drawing_order(
 def test_a_strand_painting_is_every_splat_tested_over_the_strand_s_whole_box(monkeypatch, chunk):
     """``StrandPaint`` tests each segment splat over its own box only: the same pixels as the
     slow reference (every splat over the strand's whole box), in front of the head and behind it;
-    also a few splats a chunk."""
+    also a few splats a chunk, and every strand painted in one pass (``paint_strands``)."""
     monkeypatch.setattr(footprints, "PAIRS_PER_CHUNK", chunk)
     style = template("spiky")
     layout, hair, _ = build(style)
@@ -276,9 +276,16 @@ def test_a_strand_painting_is_every_splat_tested_over_the_strand_s_whole_box(mon
     # off its bottom-right.
     views = [(uv, False), (uv - np.array([70.0, 60.0]), True), (uv + np.array([70.0, 60.0]), False)]
     hidden = clipped = 0
-    for (uv, shifted), s in [(v, s) for v in views for s in np.nonzero(layout.real_strands)[0]]:
+    strands = np.nonzero(layout.real_strands)[0]
+    ends = np.concatenate([[0], np.cumsum(layout.size[strands])])
+    index = np.concatenate([np.arange(layout.first[s], layout.first[s] + layout.size[s]) for s in strands])
+    # Every strand of a view at once, as the trim paints its trials: as each painted alone.
+    together = {id(v): dict(zip(strands, footprints.paint_strands(v[index], r[index], z[index], ends, head_z)))
+                for v, _ in views}
+    for (uv, shifted), s in [(v, s) for v in views for s in strands]:
         sl = slice(layout.first[s], layout.first[s] + layout.size[s])
         paint = footprints.StrandPaint(uv[sl], r[sl], z[sl], head_z)
+        assert together[id(uv)][s].box == paint.box and np.array_equal(together[id(uv)][s].mask, paint.mask)
         u, rr, zz = uv[sl], r[sl], z[sl]
         ys = np.arange(paint.box[0].start, paint.box[0].stop) + 0.5
         xs = np.arange(paint.box[1].start, paint.box[1].stop) + 0.5
