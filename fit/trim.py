@@ -8,7 +8,8 @@ hand and ends there bluntly), and so do tips a few pixels beside the drawn ones.
 drawing's resolution all of these show. After the fit, each strand is tried at a few other
 lengths and with its tip shifted a few pixels sideways, painted as its segment splats at the
 drawing's size (as :mod:`~diffhair.fit.footprints` paints them), and the shape that matches the
-drawn hair best is kept; then, the same way, a few other widths. A shorter strand is its old
+drawn hair best is kept; then, the same way, a few other widths; then a second round tries the
+strands that changed again, from where the first left them. A shorter strand is its old
 curve's first part, a longer one its old curve drawn on straight along its tip's direction, its control points laid
 again along it: the same number of points, the paper's width profile tapering to the new tip (so
 the rest of the strand narrows or widens too, which the painting counts). A shifted one has its
@@ -55,6 +56,9 @@ LONGEST = 1.15
 #: here and there: on the template's own render, shifts of 1.5 px at the very tip "gained" 4.
 MIN_GAIN_PX = 4
 SWAY_MIN_GAIN_PX = 8
+#: Rounds of the trim: each after the first tries again only the strands the one before changed,
+#: from where it left them (a cut strand shifted after all, a shift taken past SWAY_PX's largest).
+ROUNDS = 2
 
 
 def _tip_direction(curve: np.ndarray, cum: np.ndarray) -> np.ndarray:
@@ -217,14 +221,15 @@ class TipTrims(NamedTuple):
 
 
 def tip_cuts(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np.ndarray,
-             min_length: float = 0.0, max_length: float = np.inf) -> TipTrims:
+             min_length: float = 0.0, max_length: float = np.inf, only: np.ndarray | None = None) -> TipTrims:
     """Each strand's share of its length to keep (1: as it is, over 1: drawn out), then its
     tip's sideways shift and then its width, ``camera`` seeing the drawing whose hair mask is
     ``hair_mask``. The changes are taken best first, each against the others as they stand
     (:func:`_greedy`), so of two strands whose tips stray over the same pixels one is cut, then
     the other where that still gains. None is cut shorter than ``min_length``, drawn out longer
     than ``max_length``, or drawn or shifted into the head; only strands that show hair outside
-    the drawn silhouette are tried shorter."""
+    the drawn silhouette are tried shorter. With ``only`` (a mask of strands), only those are
+    tried; the others are painted as they are."""
     drawn = np.asarray(hair_mask, bool)
     head_z, _ = head_hits(layout, camera)
     parts = particles_jit(layout, hair)
@@ -234,13 +239,13 @@ def tip_cuts(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np
     f = np.asarray(width_profile(t, float(layout.shift_x)))
     widths = np.asarray(hair.widths, np.float64)
     centre, radius = np.asarray(layout.head_center, np.float64), float(layout.head_radius)
-    strands = list(np.nonzero(layout.real_strands)[0])
-    span = {s: slice(layout.first[s], layout.first[s] + layout.size[s]) for s in strands}
+    span = {s: slice(layout.first[s], layout.first[s] + layout.size[s]) for s in np.nonzero(layout.real_strands)[0]}
     paint = strand_paintings(layout, hair, camera)
     count = np.zeros(drawn.shape, np.int32)
-    for s in strands:
-        paint[s].add_to(count, 1)
+    for p in paint.values():
+        p.add_to(count, 1)
     before = iou(count > 0, drawn)
+    strands = [s for s in span if only is None or only[s]]  # those tried
 
     def outside_head(q):
         return np.linalg.norm(q - centre, axis=1) >= radius
@@ -339,37 +344,57 @@ def tip_cuts(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np
     return TipTrims(keep, sway_px, sway_ramp, scale, before, iou(count > 0, drawn))
 
 
+def _shape(layout: HairLayout, hair: HairParams, camera: Camera, got: TipTrims, longest: float
+           ) -> tuple[HairParams, np.ndarray]:
+    """``hair`` shaped as ``got`` says, and the shares of their lengths its strands kept (as
+    ``got.keep``, less where a strand came out longer than ``longest``)."""
+    keep = got.keep
+
+    def shaped(keep):
+        return sway_strands(cut_strands(hair.points, layout.counts, keep), layout.counts, camera, got.sway_px,
+                            got.sway_ramp)
+
+    points = shaped(keep)
+    # The spline through the points laid again is as long as the curve they were laid on only
+    # to within a percent or so: a strand drawn out to the cap is brought back under it.
+    _, cum = dense_curve(points, layout.counts, xp=np)
+    over = ((keep > 1.0) | (got.sway_px != 0.0)) & (cum[:, -1] > longest)  # a shift lengthens it too
+    if np.any(over):
+        keep = keep.copy()
+        keep[over] *= 0.99 * longest / cum[over, -1]
+        points = shaped(keep)
+    return HairParams(jnp.asarray(points, hair.points.dtype),
+                      jnp.asarray(np.asarray(hair.widths, np.float64) * got.scale, hair.widths.dtype)), keep
+
+
 def trim_tips(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np.ndarray,
-              initial: HairParams | None = None) -> tuple[HairParams, dict]:
+              initial: HairParams | None = None, rounds: int = ROUNDS) -> tuple[HairParams, dict]:
     """``hair`` with its strands' lengths, tips and widths matched to the drawing
     (:func:`tip_cuts`), seen by ``camera`` at the size of ``hair_mask`` (the drawing's), and what
     changed; no strand gets shorter than :data:`SHORTEST` of the shortest strand of ``initial``
     (the style the fit started from; default ``hair``) or longer than :data:`LONGEST` of its
-    longest."""
+    longest. Up to ``rounds`` rounds, each after the first trying again only the strands that the
+    one before changed."""
     lengths = strand_lengths(layout, hair if initial is None else initial)
-    longest = LONGEST * float(lengths.max())
-    got = tip_cuts(layout, hair, camera, hair_mask, SHORTEST * float(lengths.min()), longest)
-    keep = got.keep
-    if np.any(keep != 1.0) or np.any(got.sway_px != 0.0) or np.any(got.scale != 1.0):
-        def shaped(keep):
-            return sway_strands(cut_strands(hair.points, layout.counts, keep), layout.counts, camera, got.sway_px,
-                                got.sway_ramp)
-
-        points = shaped(keep)
-        # The spline through the points laid again is as long as the curve they were laid on only
-        # to within a percent or so: a strand drawn out to the cap is brought back under it.
-        _, cum = dense_curve(points, layout.counts, xp=np)
-        over = ((keep > 1.0) | (got.sway_px != 0.0)) & (cum[:, -1] > longest)  # a shift lengthens it too
-        if np.any(over):
-            keep = keep.copy()
-            keep[over] *= 0.99 * longest / cum[over, -1]
-            points = shaped(keep)
-        hair = HairParams(jnp.asarray(points, hair.points.dtype),
-                          jnp.asarray(np.asarray(hair.widths, np.float64) * got.scale, hair.widths.dtype))
+    shortest, longest = SHORTEST * float(lengths.min()), LONGEST * float(lengths.max())
+    n = layout.n_strands
+    keep, scale, sway_px, swayed = np.ones(n), np.ones(n), np.zeros(n), np.zeros(n, bool)
+    only, done, first, retried = None, 0, None, 0
+    for _ in range(rounds):
+        retried = 0 if only is None else int(np.sum(only))
+        got = tip_cuts(layout, hair, camera, hair_mask, shortest, longest, only)
+        first = got if first is None else first
+        changed = (got.keep != 1.0) | (got.sway_px != 0.0) | (got.scale != 1.0)
+        if not np.any(changed):
+            break
+        hair, kept = _shape(layout, hair, camera, got, longest)
+        keep, scale, done, only = keep * kept, scale * got.scale, done + 1, changed
+        swayed |= got.sway_px != 0.0
+        sway_px = np.maximum(sway_px, np.abs(got.sway_px))
     info = {"strands_cut": int(np.sum(keep < 1.0)), "strands_drawn_out": int(np.sum(keep > 1.0)),
             "length_kept_min": float(keep.min()), "length_kept_max": float(keep.max()),
-            "strands_swayed": int(np.sum(got.sway_px != 0.0)),
-            "sway_px_max": float(np.abs(got.sway_px).max()),
-            "strands_widened": int(np.sum(got.scale > 1.0)), "strands_narrowed": int(np.sum(got.scale < 1.0)),
-            "iou_before": got.iou_before, "iou_after": got.iou_after}
+            "strands_swayed": int(np.sum(swayed)), "sway_px_max": float(sway_px.max()),
+            "strands_widened": int(np.sum(scale > 1.0)), "strands_narrowed": int(np.sum(scale < 1.0)),
+            "rounds": done, "strands_retried": retried,
+            "iou_before": first.iou_before, "iou_after": got.iou_after}
     return hair, info

@@ -449,6 +449,31 @@ def test_tip_trim_shifts_tips_to_where_the_drawing_shows_them(padded):
     assert iou(mask(trimmed), drawn) > iou(mask(hair), drawn) + 0.003
 
 
+def test_a_second_trim_round_takes_a_shift_past_the_largest_one_tried():
+    """A strand's tip drawn bent 40 px sideways, past the largest shift a round tries (24): one
+    round gets part of the way, the second (which tries only the strands the first changed)
+    takes away most of the error left; ``only`` leaves every other strand as it is."""
+    layout, hair, camera, mask, _, tip_px = _long_template_view()
+    s = int(np.argmax(tip_px))
+    c = int(layout.counts[s])
+    old = np.asarray(hair.points, np.float64)
+    px, ramp = np.zeros(layout.n_strands), np.ones(layout.n_strands)
+    px[s], ramp[s] = 40.0, 3.0
+    px[s] *= np.sign(trim.sideways(camera, old[s, :c])[-1] @ (old[s, c - 1] - np.asarray(layout.head_center)))
+    drawn_points = trim.sway_strands(hair.points, layout.counts, camera, px, ramp)
+    drawn = mask(HairParams(jnp.asarray(drawn_points, jnp.float32), hair.widths))
+    one, info_one = trim.trim_tips(layout, hair, camera, drawn, rounds=1)
+    two, info_two = trim.trim_tips(layout, hair, camera, drawn, rounds=2)
+    assert info_one["rounds"] == 1 and info_two["rounds"] == 2 and info_two["strands_retried"] >= 1
+    # (0.984 and 0.996 here, from 0.963)
+    assert 1.0 - iou(mask(two), drawn) < 0.5 * (1.0 - iou(mask(one), drawn)) < 0.5 * (1.0 - iou(mask(hair), drawn))
+    only = np.zeros(layout.n_strands, bool)
+    only[s] = True
+    got = trim.tip_cuts(layout, hair, camera, drawn, only=only)
+    assert got.sway_px[s] != 0.0
+    assert np.all(got.keep[~only] == 1.0) and np.all(got.sway_px[~only] == 0.0) and np.all(got.scale[~only] == 1.0)
+
+
 def _line_paint(x1: float, shape=(40, 70), y: float = 20.0, r: float = 3.0) -> footprints.StrandPaint:
     """A straight strand from x 5 to ``x1`` along row ``y``, its billboards ``r`` wide, nothing in
     front of it."""
