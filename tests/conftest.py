@@ -37,6 +37,13 @@ use_compile_cache()  # in DIFFHAIR_CACHE, as above
 
 
 @pytest.fixture(scope="session")
+def half_bob(tmp_path_factory):
+    from tests.scenes import half_bob
+
+    return half_bob(tmp_path_factory.mktemp("half-bob"))
+
+
+@pytest.fixture(scope="session")
 def long_model():
     style = template("long")
     return (style,) + build(style)

@@ -24,7 +24,7 @@ from tests.needs import missing
 
 DRAWINGS = Path(__file__).resolve().parents[1] / "docs" / "drawings"
 BOB_BOX = "151,145,361,355"
-#: tests/test_faults.py's bit-for-bit fit (bob at 64 px, 12 steps): its programs are shared.
+#: tests/test_faults.py's bit-for-bit fit (bob at half size, 64 px, 12 steps): its programs are shared.
 SMALL = ["--template", "bob", "--steps", "12", "--size", "64"]
 
 
@@ -112,14 +112,16 @@ def test_rows_that_cannot_be_fitted_fail_alone_before_any_worker(tmp_path):
 # ----------------------------------------------------------------------------- batches
 
 
-def _manifest(folder: Path) -> Path:
-    """Twelve rows: three fits (one of them of a drawing in a subfolder, one from its hair mask)
-    and nine drawings or rows broken on purpose."""
-    bob = (DRAWINGS / "bob.png").read_bytes()
+def _manifest(folder: Path, drawing) -> Path:
+    """Twelve rows: three fits of ``drawing`` (bob at half size: tests/scenes.py ``half_bob``;
+    one of them in a subfolder, one from its hair mask) and nine drawings or rows broken on
+    purpose."""
+    bob = drawing.path.read_bytes()
+    box = drawing.box_arg
     (folder / "sub").mkdir(parents=True)
     (folder / "bob.png").write_bytes(bob)
     (folder / "sub" / "bob.png").write_bytes(bob)
-    (folder / "bob.hair.png").write_bytes((DRAWINGS / "bob.hair.png").read_bytes())
+    (folder / "bob.hair.png").write_bytes(drawing.hair.read_bytes())
     (folder / "corrupt.png").write_bytes(bob[: len(bob) // 3])  # truncated
     (folder / "notes.png").write_text("not an image")
     Image.new("RGB", (256, 256), "white").save(folder / "blank.png")
@@ -127,12 +129,12 @@ def _manifest(folder: Path) -> Path:
     # The drawings that fail in a worker come first, so a batch stopped after its tenth settled
     # row (the four of them, the five refused before any worker, one fit) stops fits under way.
     rows = [("corrupt.png", "", "", "", "", ""), ("notes.png", "", "", "", "", ""), ("blank.png", "", "", "", "", ""),
-            ("bob.png", BOB_BOX, "", "", "wrong_size.hair.png", ""),
-            ("bob.png", BOB_BOX, "", "", "", ""), ("sub/bob.png", BOB_BOX, "", "", "", ""),
-            ("bob.png", BOB_BOX, "", "", "bob.hair.png", ""),
+            ("bob.png", box, "", "", "wrong_size.hair.png", ""),
+            ("bob.png", box, "", "", "", ""), ("sub/bob.png", box, "", "", "", ""),
+            ("bob.png", box, "", "", "bob.hair.png", ""),
             ("missing.png", "", "", "", "", ""), ("bob.png", "1,2,3", "", "", "", ""),
-            ("bob.png", BOB_BOX, "colour", "", "", ""), ("bob.png", "", "", "-1", "", ""),
-            ("bob.png", BOB_BOX, "", "", "", "curly")]
+            ("bob.png", box, "colour", "", "", ""), ("bob.png", "", "", "-1", "", ""),
+            ("bob.png", box, "", "", "", "curly")]
     with open(folder / "m.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["path", "head_box", "mode", "seed", "hair_mask", "template"])
@@ -153,7 +155,7 @@ def _batch(manifest: Path, out: Path, *extra: str, stop_after: int | None = None
         for line in proc.stdout:
             said.append(line)
             if stop_after is not None and line.startswith(f"[{stop_after}/"):
-                time.sleep(5)  # the next fits well under way (one of bob at 64 px takes some 10 s here)
+                time.sleep(2)  # the next fits under way (one of bob at half size and 64 px takes some 6 s here)
                 proc.send_signal(signal.SIGTERM)
     code = proc.wait(timeout=900)
     return code, "".join(said), _marked(mark)
@@ -176,10 +178,10 @@ def _summary(out: Path) -> list[dict]:
 
 
 @pytest.mark.slow
-def test_a_batch_is_the_same_on_local_workers_on_ray_and_interrupted_and_resumed(tmp_path):
+def test_a_batch_is_the_same_on_local_workers_on_ray_and_interrupted_and_resumed(tmp_path, half_bob):
     if importlib.util.find_spec("ray") is None:
         missing("Ray is not installed (pip install 'diffhair[ray]')")
-    manifest = _manifest(tmp_path / "in")
+    manifest = _manifest(tmp_path / "in", half_bob)
 
     code, said, left = _batch(manifest, tmp_path / "local", "--workers", "2")
     assert code == 1, said  # some drawings failed
@@ -218,16 +220,17 @@ def test_a_batch_is_the_same_on_local_workers_on_ray_and_interrupted_and_resumed
 
 
 @pytest.mark.slow
-def test_a_ray_worker_that_does_not_see_the_output_folder_is_sent_the_drawing_and_sends_back_the_fit(tmp_path):
+def test_a_ray_worker_that_does_not_see_the_output_folder_is_sent_the_drawing_and_sends_back_the_fit(tmp_path,
+                                                                                                   half_bob):
     """A cluster without a shared file system: the worker's scratch folder is written back here,
     the same fit that fitting in place gives."""
     from diffhair.fit.batch import run_task
     from diffhair.fit.ray_workers import FitActor, _inputs, _write_back
 
     manifest = tmp_path / "m.csv"
-    (tmp_path / "bob.png").write_bytes((DRAWINGS / "bob.png").read_bytes())
-    (tmp_path / "bob.hair.png").write_bytes((DRAWINGS / "bob.hair.png").read_bytes())
-    manifest.write_text(f'path,head_box,hair_mask\nbob.png,"{BOB_BOX}",bob.hair.png\n')
+    (tmp_path / "bob.png").write_bytes(half_bob.path.read_bytes())
+    (tmp_path / "bob.hair.png").write_bytes(half_bob.hair.read_bytes())
+    manifest.write_text(f'path,head_box,hair_mask\nbob.png,"{half_bob.box_arg}",bob.hair.png\n')
     options = BatchOptions(template="bob", steps=12, size=64)
     (task,) = plan(read_manifest(manifest), tmp_path / "here", options)[1]
     actor = FitActor(None, str(tmp_path / "no-token"), "token")

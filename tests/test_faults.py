@@ -18,12 +18,15 @@ from diffhair.errors import DiffhairError
 from diffhair.io import atomic_write_bytes
 from diffhair.style import load_style
 
-DRAWING = Path(__file__).resolve().parents[1] / "docs" / "drawings" / "bob.png"
-FIT = ["fit", str(DRAWING), "--template", "bob", "--steps", "40", "--size", "96", "--head-box", "151,145,361,355"]
 
 
-def _fit(out: Path, *extra: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "diffhair.cli", *FIT, "--out", str(out), *extra],
+def _fit_args(drawing) -> list[str]:
+    """A fit of bob at half size (tests/scenes.py ``half_bob``), 40 steps at 96 px."""
+    return ["fit", str(drawing.path), "--template", "bob", "--steps", "40", "--size", "96", "--head-box", drawing.box_arg]
+
+
+def _fit(drawing, out: Path, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "diffhair.cli", *_fit_args(drawing), "--out", str(out), *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -32,12 +35,12 @@ def _report(out: Path) -> dict:
 
 
 @pytest.mark.slow
-def test_fits_stopped_at_random_moments_resume_to_the_same_quality(tmp_path):
+def test_fits_stopped_at_random_moments_resume_to_the_same_quality(tmp_path, half_bob):
     # Uninterrupted, and timed: it fills the compile cache, so each run below takes about its time
     # less its compiles (where the cache is off, every run compiles everything again). The fit is
     # deterministic, so "the same quality" is asked exactly.
     start = time.perf_counter()
-    proc = _fit(tmp_path / "whole")
+    proc = _fit(half_bob, tmp_path / "whole")
     _, err = proc.communicate(timeout=900)
     assert proc.returncode == 0, err
     want = _report(tmp_path / "whole")
@@ -53,7 +56,7 @@ def test_fits_stopped_at_random_moments_resume_to_the_same_quality(tmp_path):
         # the moment is drawn again earlier (up to three tries), so the stop lands mid-fit.
         for attempt in range(3):
             out = tmp_path / f"cut{k}-{attempt}"
-            proc = _fit(out)
+            proc = _fit(half_bob, out)
             time.sleep(fraction * took)
             proc.send_signal(sig)
             _, err = proc.communicate(timeout=900)
@@ -73,7 +76,7 @@ def test_fits_stopped_at_random_moments_resume_to_the_same_quality(tmp_path):
         with np.load(out / "checkpoint.npz", allow_pickle=False) as z:
             meta = json.loads(bytes(z["meta"]).decode())
         assert 0 <= meta["step"] <= 40 and len(meta["history"]) == meta["step"], case
-        proc = _fit(out, "--resume")
+        proc = _fit(half_bob, out, "--resume")
         _, err = proc.communicate(timeout=900)
         assert proc.returncode == 0, err
         got = _report(out)
@@ -87,14 +90,14 @@ def test_fits_stopped_at_random_moments_resume_to_the_same_quality(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_fit_stopped_while_it_compiles_exits_130_even_when_signalled_twice(tmp_path):
+def test_a_fit_stopped_while_it_compiles_exits_130_even_when_signalled_twice(tmp_path, half_bob):
     # With no compile cache the first seconds are XLA compiles: a stop there left compile work
     # behind, and the interpreter's teardown crashed under it (exit 139 in 1 of 8 tries at 4 - 14 s
     # before the fix); a second SIGTERM while the process winds down gave 143 or a bare
     # KeyboardInterrupt.
     env = {**os.environ, "DIFFHAIR_CACHE": "off"}
     for k, moment in enumerate((7.0, 8.0, 9.0)):
-        proc = subprocess.Popen([sys.executable, "-m", "diffhair.cli", *FIT, "--out", str(tmp_path / str(k))],
+        proc = subprocess.Popen([sys.executable, "-m", "diffhair.cli", *_fit_args(half_bob), "--out", str(tmp_path / str(k))],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         time.sleep(moment)
         proc.send_signal(signal.SIGTERM)
@@ -163,25 +166,26 @@ def test_atomic_writes_never_touch_the_umask_and_give_the_usual_mode(tmp_path, m
 
 
 @pytest.mark.slow
-def test_an_interrupted_and_resumed_fit_is_the_uninterrupted_one_bit_for_bit(tmp_path):
+def test_an_interrupted_and_resumed_fit_is_the_uninterrupted_one_bit_for_bit(tmp_path, half_bob):
     """The fit is deterministic, so resuming must not merely come close: the Adam state and the
     history are restored (and the renderer's capacities as they stood, so nothing is planned or
     compiled again), and the style written at the end is byte for byte the uninterrupted one's."""
     from diffhair.fit import FitInterrupted, FitOptions, fit
 
-    options = FitOptions(head_box=(151, 145, 361, 355), template="bob", steps=12, size=64)
-    fit(DRAWING, tmp_path / "whole", options, progress=False, log=lambda *_: None)
+    options = FitOptions(head_box=half_bob.box, template="bob", steps=12, size=64)
+    drawing = half_bob.path
+    fit(drawing, tmp_path / "whole", options, progress=False, log=lambda *_: None)
 
     def stop_at_7(step, history):
         if step == 7:
             raise KeyboardInterrupt
 
     with pytest.raises(FitInterrupted):
-        fit(DRAWING, tmp_path / "cut", options, progress=False, log=lambda *_: None, on_step=stop_at_7)
+        fit(drawing, tmp_path / "cut", options, progress=False, log=lambda *_: None, on_step=stop_at_7)
     with np.load(tmp_path / "cut" / "checkpoint.npz", allow_pickle=False) as z:
         meta = json.loads(bytes(z["meta"]).decode())
     assert meta["step"] == 7 and meta["config"]["width"] == 64
-    fit(DRAWING, tmp_path / "cut", options, resume=True, progress=False, log=lambda *_: None)
+    fit(drawing, tmp_path / "cut", options, resume=True, progress=False, log=lambda *_: None)
     assert (tmp_path / "cut" / "style.json").read_bytes() == (tmp_path / "whole" / "style.json").read_bytes()
     style_12 = (tmp_path / "whole" / "style.json").read_bytes()
     whole, cut = _report(tmp_path / "whole"), _report(tmp_path / "cut")
@@ -191,9 +195,9 @@ def test_an_interrupted_and_resumed_fit_is_the_uninterrupted_one_bit_for_bit(tmp
     # same 12 steps, then 4 at the schedule's final settings, whichever way the 12 were reached.
     lines = []
     longer = dataclasses.replace(options, steps=16)
-    fit(DRAWING, tmp_path / "whole", longer, resume=True, progress=False, log=lines.append)
+    fit(drawing, tmp_path / "whole", longer, resume=True, progress=False, log=lines.append)
     assert "resuming at step 12 of 16 (bob, 4 more than it was started with)" in lines
-    fit(DRAWING, tmp_path / "cut", longer, resume=True, progress=False, log=lambda *_: None)
+    fit(drawing, tmp_path / "cut", longer, resume=True, progress=False, log=lambda *_: None)
     extended = _report(tmp_path / "whole")
     assert extended["steps"] == 16 and {k: v[:12] for k, v in extended["loss_history"].items()} == whole["loss_history"]
     assert (tmp_path / "cut" / "style.json").read_bytes() == (tmp_path / "whole" / "style.json").read_bytes()
