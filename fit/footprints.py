@@ -166,6 +166,7 @@ def paint_strands(uv: np.ndarray, r: np.ndarray, z: np.ndarray, ends: np.ndarray
     h, w = head_z.shape
     ends = np.asarray(ends)
     starts, stops = ends[:-1], ends[1:]
+
     def whole(v, most):  # clipped before the cast, which rounds toward zero as int() does
         return np.clip(v, -1, most).astype(np.int64)
 
