@@ -155,7 +155,9 @@ def _batch(manifest: Path, out: Path, *extra: str, stop_after: int | None = None
         for line in proc.stdout:
             said.append(line)
             if stop_after is not None and line.startswith(f"[{stop_after}/"):
-                time.sleep(2)  # the next fits under way (one of bob at half size and 64 px took 20 s here, beside other jobs)
+                # The next fits under way (one of bob at half size and 64 px took 20 s here, beside
+                # other jobs).
+                time.sleep(2)
                 proc.send_signal(signal.SIGTERM)
     code = proc.wait(timeout=900)
     return code, "".join(said), _marked(mark)

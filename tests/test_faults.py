@@ -22,7 +22,8 @@ from diffhair.style import load_style
 
 def _fit_args(drawing) -> list[str]:
     """A fit of bob at half size (tests/scenes.py ``half_bob``), 40 steps at 96 px."""
-    return ["fit", str(drawing.path), "--template", "bob", "--steps", "40", "--size", "96", "--head-box", drawing.box_arg]
+    return ["fit", str(drawing.path), "--template", "bob", "--steps", "40", "--size", "96",
+            "--head-box", drawing.box_arg]
 
 
 def _fit(drawing, out: Path, *extra: str) -> subprocess.Popen:
@@ -97,7 +98,8 @@ def test_a_fit_stopped_while_it_compiles_exits_130_even_when_signalled_twice(tmp
     # KeyboardInterrupt.
     env = {**os.environ, "DIFFHAIR_CACHE": "off"}
     for k, moment in enumerate((7.0, 8.0, 9.0)):
-        proc = subprocess.Popen([sys.executable, "-m", "diffhair.cli", *_fit_args(half_bob), "--out", str(tmp_path / str(k))],
+        proc = subprocess.Popen([sys.executable, "-m", "diffhair.cli", *_fit_args(half_bob),
+                                 "--out", str(tmp_path / str(k))],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         time.sleep(moment)
         proc.send_signal(signal.SIGTERM)
