@@ -221,12 +221,14 @@ class TipTrims(NamedTuple):
 
 
 def tip_cuts(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np.ndarray,
-             min_length: float = 0.0, max_length: float = np.inf, only: np.ndarray | None = None) -> TipTrims:
+             min_length: float | np.ndarray = 0.0, max_length: float = np.inf, only: np.ndarray | None = None
+             ) -> TipTrims:
     """Each strand's share of its length to keep (1: as it is, over 1: drawn out), then its
     tip's sideways shift and then its width, ``camera`` seeing the drawing whose hair mask is
     ``hair_mask``. The changes are taken best first, each against the others as they stand
     (:func:`_greedy`), so of two strands whose tips stray over the same pixels one is cut, then
-    the other where that still gains. None is cut shorter than ``min_length``, drawn out longer
+    the other where that still gains. None is cut shorter than ``min_length`` (one for all, or
+    one a strand), drawn out longer
     than ``max_length``, or drawn or shifted into the head; only strands that show hair outside
     the drawn silhouette are tried shorter. With ``only`` (a mask of strands), only those are
     tried; the others are painted as they are."""
@@ -302,9 +304,11 @@ def tip_cuts(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np
 
     lengths = {s: (list(KEEP) if np.any(paint[s].mask & ~drawn[paint[s].box]) else []) + list(EXTEND)
                for s in strands}  # shorter only where the strand shows hair outside the drawn silhouette
-    lengths = {s: [k for k in ks if min_length <= k * cum[s, -1] <= max_length] for s, ks in lengths.items()}
+    floor = np.broadcast_to(np.asarray(min_length, np.float64), (layout.n_strands,))
+    lengths = {s: [k for k in ks if floor[s] <= k * cum[s, -1] <= max_length] for s, ks in lengths.items()}
     sways = [(float(px), ramp) for ramp in SWAY_RAMPS for px in np.concatenate([-SWAY_PX, SWAY_PX])]
-    fitted = {s: np.asarray(parts.position[span[s]], np.float64) for s in strands}
+    fitted = np.asarray(parts.position, np.float64)  # on the host once, not a device slice a strand
+    fitted = {s: fitted[span[s]] for s in strands}
     shape = {s: (1.0, 0.0, 1.0) for s in strands}
     position = dict(fitted)
 
@@ -377,22 +381,30 @@ def trim_tips(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: n
     one before changed."""
     lengths = strand_lengths(layout, hair if initial is None else initial)
     shortest, longest = SHORTEST * float(lengths.min()), LONGEST * float(lengths.max())
+    # A later round cuts a strand no shorter than the first may (KEEP's least of its length as
+    # fitted), however the rounds' cuts compound.
+    fitted = strand_lengths(layout, hair)
+    floor = np.zeros(layout.n_strands)
+    floor[layout.real_strands] = KEEP[0] * fitted
+    floor = np.maximum(floor, shortest)
     n = layout.n_strands
-    keep, scale, sway_px, swayed = np.ones(n), np.ones(n), np.zeros(n), np.zeros(n, bool)
+    cut, drawn_out, swayed = np.zeros(n, bool), np.zeros(n, bool), np.zeros(n, bool)  # in any round
+    scale, sway_px = np.ones(n), np.zeros(n)
     only, done, first, retried = None, 0, None, 0
     for _ in range(rounds):
         retried = 0 if only is None else int(np.sum(only))
-        got = tip_cuts(layout, hair, camera, hair_mask, shortest, longest, only)
+        got = tip_cuts(layout, hair, camera, hair_mask, floor, longest, only)
         first = got if first is None else first
         changed = (got.keep != 1.0) | (got.sway_px != 0.0) | (got.scale != 1.0)
         if not np.any(changed):
             break
         hair, kept = _shape(layout, hair, camera, got, longest)
-        keep, scale, done, only = keep * kept, scale * got.scale, done + 1, changed
-        swayed |= got.sway_px != 0.0
+        cut, drawn_out, swayed = cut | (kept < 1.0), drawn_out | (kept > 1.0), swayed | (got.sway_px != 0.0)
+        scale, done, only = scale * got.scale, done + 1, changed
         sway_px = np.maximum(sway_px, np.abs(got.sway_px))
-    info = {"strands_cut": int(np.sum(keep < 1.0)), "strands_drawn_out": int(np.sum(keep > 1.0)),
-            "length_kept_min": float(keep.min()), "length_kept_max": float(keep.max()),
+    kept = strand_lengths(layout, hair) / fitted  # a shift lengthens a strand too
+    info = {"strands_cut": int(np.sum(cut)), "strands_drawn_out": int(np.sum(drawn_out)),
+            "length_kept_min": float(kept.min()), "length_kept_max": float(kept.max()),
             "strands_swayed": int(np.sum(swayed)), "sway_px_max": float(sway_px.max()),
             "strands_widened": int(np.sum(scale > 1.0)), "strands_narrowed": int(np.sum(scale < 1.0)),
             "rounds": done, "strands_retried": retried,

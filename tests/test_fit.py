@@ -474,6 +474,32 @@ def test_a_second_trim_round_takes_a_shift_past_the_largest_one_tried():
     assert np.all(got.keep[~only] == 1.0) and np.all(got.sway_px[~only] == 0.0) and np.all(got.scale[~only] == 1.0)
 
 
+def test_trim_rounds_cut_no_strand_under_half_its_fitted_length():
+    """Three locks hanging in front of the face, one drawn at a third of its length: the first
+    round cuts it to half (KEEP's least), and the second, from there, would cut it to a third;
+    no round may take a strand under half of its length as fitted, however their cuts compound.
+    (The starting style given has a shorter strand, so its floor, SHORTEST of its shortest
+    strand, is not the one that holds.)"""
+    from tests.scenes import curtain
+
+    style = curtain()
+    layout, hair, _ = build(style)
+    camera = head_camera(256, 256, head_center=style.head_center, head_radius=style.head_radius)
+    keep = np.ones(layout.n_strands)
+    keep[0] = 0.3
+    cut = HairParams(jnp.asarray(trim.cut_strands(hair.points, layout.counts, keep), jnp.float32), hair.widths)
+    count = np.zeros((256, 256), np.int32)
+    for paint in footprints.strand_paintings(layout, cut, camera).values():
+        paint.add_to(count, 1)
+    keep[:] = (1.0, 1.0, 0.2)
+    short = HairParams(jnp.asarray(trim.cut_strands(hair.points, layout.counts, keep), jnp.float32), hair.widths)
+    before = trim.strand_lengths(layout, hair)
+    assert trim.tip_cuts(layout, hair, camera, count > 0).keep[0] == trim.KEEP[0]  # the first round's cut
+    two, info = trim.trim_tips(layout, hair, camera, count > 0, initial=short, rounds=2)
+    assert info["rounds"] == 2 and info["length_kept_min"] >= 0.99 * trim.KEEP[0]
+    assert np.all(trim.strand_lengths(layout, two) >= 0.99 * trim.KEEP[0] * before)
+
+
 def _line_paint(x1: float, shape=(40, 70), y: float = 20.0, r: float = 3.0) -> footprints.StrandPaint:
     """A straight strand from x 5 to ``x1`` along row ``y``, its billboards ``r`` wide, nothing in
     front of it."""
