@@ -159,8 +159,8 @@ class StrandPaint:
 def paint_strands(uv: np.ndarray, r: np.ndarray, z: np.ndarray, ends: np.ndarray, head_z: np.ndarray
                   ) -> list[StrandPaint]:
     """Strands of particles ``ends[k]:ends[k + 1]`` (root first), each painted on its own as
-    :class:`StrandPaint` paints one, all in one vectorised pass: the trim paints thousands of
-    trial strands, and one pass each spent most of its time in the interpreter. Each strand's box
+    :class:`StrandPaint` paints one, all in one vectorised pass (the trim paints some thousand
+    trial strands a pass), in chunks of :data:`PAIRS_PER_CHUNK` pairs. Each strand's box
     holds its discs, so its capsules (their hull) too: testing them against the whole image
     gives the pixels that testing them against their strand's box does."""
     h, w = head_z.shape
@@ -190,9 +190,12 @@ def paint_strands(uv: np.ndarray, r: np.ndarray, z: np.ndarray, ends: np.ndarray
             for k in range(len(starts))]
 
 
-def strand_paintings(layout: HairLayout, hair: HairParams, camera: Camera) -> dict[int, StrandPaint]:
-    """Each real strand's segment splats painted on their own (in front of the head), by strand."""
-    head_z, _ = head_hits(layout, camera)
+def strand_paintings(layout: HairLayout, hair: HairParams, camera: Camera, head_z: np.ndarray | None = None
+                     ) -> dict[int, StrandPaint]:
+    """Each real strand's segment splats painted on their own (in front of the head, whose depth
+    :func:`head_hits` gives where ``head_z`` is not given), by strand."""
+    if head_z is None:
+        head_z, _ = head_hits(layout, camera)
     parts = particles_jit(layout, hair)
     uv, r, z = discs(camera, parts.position, parts.width)
     strands = np.nonzero(layout.real_strands)[0]

@@ -242,7 +242,7 @@ def tip_cuts(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np
     widths = np.asarray(hair.widths, np.float64)
     centre, radius = np.asarray(layout.head_center, np.float64), float(layout.head_radius)
     span = {s: slice(layout.first[s], layout.first[s] + layout.size[s]) for s in np.nonzero(layout.real_strands)[0]}
-    paint = strand_paintings(layout, hair, camera)
+    paint = strand_paintings(layout, hair, camera, head_z)
     count = np.zeros(drawn.shape, np.int32)
     for p in paint.values():
         p.add_to(count, 1)
