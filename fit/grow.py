@@ -5,7 +5,7 @@ over the shoulder that no template has stays uncovered however long Adam runs, w
 strands at the back of the head, hidden behind it and the front hair, take no part in the
 picture. Between Adam steps, as 3D Gaussian splatting moves its Gaussians, :func:`regrow` lays
 such strands (:func:`free_strands`: hidden ones, and those that show only over other hair)
-along the uncovered regions instead: each region's middle line is traced from where it meets
+along the uncovered regions (and the thin tufts, an ahoge, that reach far out) instead: each region's middle line is traced from where it meets
 the fitted hair (or comes nearest the head) to its far end, lifted to the depth of the head's
 centre (in front of the head where it crosses the head's image), rooted on the scalp next to it,
 and given the region's thickness. The model keeps its sizes (strands, control points,
@@ -32,6 +32,11 @@ from .footprints import exclusive_pixels, head_hits, particle_footprints, strand
 #: An uncovered region must hold at least this share of the drawn hair, and this many pixels.
 MIN_SHARE = 0.01
 MIN_PIXELS = 24
+#: A tuft (an ahoge, a spike's point): a thin uncovered region, too thin for the opening that
+#: takes slivers away, counts where it reaches this many head radii out from the covered hair.
+#: The slivers along the covered hair's edge reach a pixel or two; the generator's ahoges reach
+#: 0.45 to 0.5 radii past a fitted crown (tuning seeds 20 to 31).
+TUFT_REACH = 0.35
 #: A strand counts as hidden when it shows on at most this many pixels; any strand is free to
 #: move when it alone covers at most ALONE_PIXELS (the rest of what it covers, others cover too).
 HIDDEN_PIXELS = 4
@@ -77,6 +82,35 @@ def uncovered_regions(owner: np.ndarray, hair: np.ndarray) -> list[np.ndarray]:
     sizes = np.bincount(lab.ravel())
     keep = [i for i in np.argsort(-sizes) if i > 0 and sizes[i] >= least]
     return [lab == i for i in keep]
+
+
+def uncovered_tufts(owner: np.ndarray, hair: np.ndarray, reach_px: float,
+                    regions: list[np.ndarray] = ()) -> list[np.ndarray]:
+    """The drawn tufts no strand covers (an ahoge, a spike's point): thin uncovered regions,
+    apart from ``regions``, that reach ``reach_px`` or farther from the covered hair, farthest
+    first. A tuft is the gap's pixels more than a sliver's width from the covered hair, so it is
+    not joined to the slivers along the edge it leaves."""
+    gap = hair & (owner < 0)
+    reach = ndimage.distance_transform_edt(owner < 0)
+    lab = label(gap & (reach > 1.5), connectivity=2)
+    if not lab.max():
+        return []
+    taken = set(np.unique(lab[np.any(regions, axis=0)]).tolist()) if len(regions) else set()
+    far = ndimage.maximum(reach, lab, index=np.arange(lab.max() + 1))
+    sizes = np.bincount(lab.ravel())
+    return [lab == i for i in np.argsort(-far)
+            if i > 0 and i not in taken and far[i] >= reach_px and sizes[i] >= MIN_PIXELS]
+
+
+def runs_under(points_uv: np.ndarray, mask: np.ndarray, share: float = 0.9) -> bool:
+    """Whether the polyline ``points_uv`` (n, 2 pixel coordinates) lies on ``mask`` along at
+    least ``share`` of its length (sampled every half pixel)."""
+    if len(points_uv) < 2:
+        return True
+    at = _lay(points_uv, max(2, int(2 * np.sum(np.linalg.norm(np.diff(points_uv, axis=0), axis=1)))))
+    h, w = mask.shape
+    px = np.clip(at.astype(int), 0, (w - 1, h - 1))
+    return float(np.mean(mask[px[:, 1], px[:, 0]])) >= share
 
 
 def middle_line(region: np.ndarray, covered: np.ndarray, head_uv: np.ndarray) -> tuple[np.ndarray, float]:
@@ -181,7 +215,10 @@ def regrow(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np.n
     ``camera`` at the size of ``hair_mask``; unchanged where there is none or no strand is free."""
     owner, _ = particle_footprints(layout, hair, camera)
     drawn = np.asarray(hair_mask, bool)
+    px_per_unit = _pixels_per_unit(camera, np.asarray(layout.head_center)[None])  # how wide a typical strand looks
     regions = uncovered_regions(owner, drawn)
+    tufts = uncovered_tufts(owner, drawn, TUFT_REACH * float(layout.head_radius) * px_per_unit, regions)
+    n_large, regions = len(regions), regions + tufts
     real = np.nonzero(layout.real_strands)[0]
     free = free_strands(layout, hair, camera, owner) if regions else []
     found = Grown(len(regions), int(sum(r.sum() for r in regions)), len(free))
@@ -190,19 +227,23 @@ def regrow(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np.n
     covered = owner >= 0
     head_uv = np.asarray(camera.project(np.asarray(layout.head_center))[0], np.float64)
     head_depth, _ = head_hits(layout, camera)
-    px_per_unit = _pixels_per_unit(camera, np.asarray(layout.head_center)[None])  # how wide a typical strand looks
     peak = float(np.max(np.asarray(width_profile(np.linspace(0, 1, 65), float(layout.shift_x)))))
     points = np.array(hair.points, np.float64)
     widths = np.array(hair.widths, np.float64)
     typical = float(np.median(widths[real])) * px_per_unit
     used, n_regions = [], 0
-    for region in regions:
+    for n, region in enumerate(regions):
         if len(used) >= min(MAX_GROWN, len(free)):
             break
         path, thick = middle_line(region, covered, head_uv)
         if len(path) < 4:
             continue
         path = _smooth(path, sigma=max(2.0, 0.05 * len(path)))
+        if n >= n_large:  # a tuft: only where a strand from the scalp reaches it under drawn hair
+            root = strand_along(path, camera, layout, 2, head_depth)[0]
+            root_uv = np.asarray(camera.project(jnp.asarray(root))[0], np.float64)
+            if not runs_under(np.stack([root_uv, path[0]]), drawn):
+                continue
         k = int(np.clip(np.ceil(thick / (1.5 * typical)), 1, MAX_ACROSS))
         k = min(k, min(MAX_GROWN, len(free)) - len(used))
         tangent = np.gradient(path, axis=0)

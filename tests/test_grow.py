@@ -42,6 +42,38 @@ def test_uncovered_regions_are_regions_not_slivers():
     assert iou(regions[0], bar) > 0.8
 
 
+def test_a_thin_tuft_is_a_region_where_it_reaches_far_from_the_covered_hair():
+    """An ahoge (a tuft 3 px thick, too thin for the opening) rising 20 px from the covered hair
+    is grown into; a stub of the same thickness reaching 6 px, a sliver along the edge and the
+    tuft's own root pixels next to the covered hair are not, and the bar still comes first."""
+    owner = np.full((96, 96), -1)
+    owner[40:80, 20:60] = 7
+    hair = owner >= 0
+    hair[40:80, 60] = True  # a sliver along the right edge
+    tuft = _band(hair.shape, (30, 40), (34, 20), 3) & (owner < 0)
+    stub = _band(hair.shape, (50, 40), (50, 34), 3) & (owner < 0)
+    bar = _band(hair.shape, (40, 66), (90, 66), 10) & (owner < 0) & ~ndimage.binary_dilation(owner >= 0, iterations=2)
+    hair |= tuft | stub | bar
+    regions = grow.uncovered_regions(owner, hair)
+    assert len(regions) == 1 and iou(regions[0], bar) > 0.8  # the opening takes the tuft away
+    tufts = grow.uncovered_tufts(owner, hair, 12, regions)
+    assert len(tufts) == 1
+    assert tufts[0].sum() >= 0.8 * tuft.sum() and not (tufts[0] & ~tuft).any()
+    reach = ndimage.distance_transform_edt(owner < 0)
+    assert reach[tufts[0]].min() > 1.5 and reach[tufts[0]].max() >= 18
+    assert grow.uncovered_tufts(owner, hair, 25, regions) == []  # it reaches under 25 px
+    # The bar, a region already, is no tuft too (it reaches 30 px).
+    assert len(grow.uncovered_tufts(owner, hair, 12)) == 2 and len(grow.uncovered_tufts(owner, hair, 12, regions)) == 1
+
+
+def test_runs_under_follows_a_polyline_over_the_mask():
+    mask = np.zeros((40, 40), bool)
+    mask[10:30, 5:35] = True
+    assert grow.runs_under(np.array([[6.0, 20.0], [34.0, 20.0]]), mask)
+    assert not grow.runs_under(np.array([[6.0, 20.0], [34.0, 38.0]]), mask)  # leaves it at the bottom
+    assert grow.runs_under(np.array([[6.0, 20.0], [20.0, 33.0]]), mask, share=0.7)
+
+
 def test_the_middle_line_runs_from_the_covered_hair_to_the_far_end():
     covered = np.zeros((128, 128), bool)
     covered[10:50, 30:90] = True
@@ -116,6 +148,33 @@ def test_a_lock_drawn_over_the_face_is_grown_in_front_of_it():
     assert (new & lock).sum() > 0.6 * lock.sum()
     assert (new & ~drawn).sum() < 0.35 * lock.sum()  # it stays in the lock
     assert (shown & (after < 0)).sum() <= grow.ALONE_PIXELS * len(info.strands)
+
+
+def test_an_ahoge_is_grown_from_the_crown_and_a_stray_tuft_is_not():
+    """A thin tuft rising from the crown gets a strand from the scalp, thin as the tuft, that
+    covers it; a tuft as thin lying off the hair, where a strand from the scalp would cross the
+    background to reach it, gets none."""
+    layout, hair, camera = _long_view()
+    owner, _ = footprints.particle_footprints(layout, hair, camera)
+    shown = owner >= 0
+    ys, xs = np.nonzero(shown)
+    cx = int(np.median(xs))
+    top = int(ys[xs == cx].min())
+    radius_px = float(layout.head_radius) * grow._pixels_per_unit(camera, np.asarray(layout.head_center)[None])
+    rise = 0.7 * radius_px
+    assert rise >= 12 and top - rise > 2
+    ahoge = _band(shown.shape, (cx, top + 1), (cx + 4, top - rise), 3.5) & ~shown
+    grown, info = grow.regrow(layout, hair, camera, shown | ahoge)
+    assert info.regions == 1 and len(info.strands) == 1
+    after, _ = footprints.particle_footprints(layout, grown, camera)
+    new = (after >= 0) & np.isin(np.asarray(layout.strand)[np.maximum(after, 0)], info.strands)
+    assert (new & ahoge).sum() > 0.6 * ahoge.sum()
+    assert (new & ~(shown | ahoge)).sum() < 0.5 * ahoge.sum()  # as thin as the tuft
+    stray = _band(shown.shape, (4, 122), (4 + rise, 122), 3.5) & ~shown
+    assert stray.sum() > 30
+    grown, info = grow.regrow(layout, hair, camera, shown | stray)
+    assert info.gaps == 1 and info.strands == ()
+    assert np.array_equal(np.asarray(grown.points), np.asarray(hair.points))
 
 
 def test_the_hidden_strands_kept_at_the_back_are_the_farthest_back():
