@@ -139,7 +139,9 @@ def _parser() -> argparse.ArgumentParser:
                     help="first drawing's seed (default 4000; below 1000 are for tuning, and docs/fitting.md "
                          "lists the held-out ranges already reported)")
     ev.add_argument("--out", default="diffhair-eval", metavar="DIR", help="output folder (default diffhair-eval)")
-    ev.add_argument("--mode", choices=("color", "lines"), default="color", help="cel drawings or line art")
+    ev.add_argument("--mode", choices=("color", "lines", "flat"), default="color",
+                    help="cel drawings, line art, or flat: plain cel drawings of the docs/drawings kind "
+                         "(the head alone on paper, outlined, fitted as colour)")
     ev.add_argument("--given", choices=("truth", "auto"), default="truth",
                     help="truth: each fit is given the true hair mask and face box (the fitting alone, default); "
                          "auto: both found in the drawing (the whole product)")

@@ -8,7 +8,9 @@ fringes, side locks, long hair, twin tails or a crown of spikes, often running o
 face features (eyes with highlights, brows, mouth, blush), glasses, accessories on the hair
 (clips, ribbons, a headset), a dark collar, a hand near the hair; outlines of several widths or
 none; in-plane tilt; soft upscaling and JPEG. ``kind="lines"`` draws the same character as line
-art (ink only, with hatching in the hair's shadows).
+art (ink only, with hatching in the hair's shadows). ``kind="flat"`` draws the kind of drawing in
+docs/drawings: the head and its hair alone on plain paper, flat cel shading, outlined, upright,
+with no face features, accessories, body or compression.
 
 Ground truth comes from the same shapes: ``hair`` is the visible hair (fill regions, lines
 mid-way, as the drawings in docs/drawings), ``face_box`` the face (cheek to cheek, a face
@@ -29,6 +31,7 @@ from scipy import ndimage
 from skimage import color, draw
 
 HAIR, FACE, OTHER = 1, 2, 3  # owners of the fill regions (ground truth)
+KINDS = ("color", "lines", "flat")
 
 
 @dataclass
@@ -191,10 +194,11 @@ def _background(cv: _Canvas, rng, traits) -> None:
     cv.rgb[:] = np.clip(img, 0, 1)
 
 
-def _shaded_hair(cv: _Canvas, f: _Frame, base, rng, traits) -> np.ndarray:
+def _shaded_hair(cv: _Canvas, f: _Frame, base, rng, traits, shading: str | None = None) -> np.ndarray:
     """The hair's fill image: base tone, a shadow band low on the hair, a highlight band across
-    the crown; edges hard (flat cel), blurred (soft) or a smooth gradient (airbrushed)."""
-    shading = rng.choice(["flat", "flat", "soft", "airbrush"])
+    the crown; edges hard (flat cel), blurred (soft) or a smooth gradient (airbrushed), drawn at
+    random unless ``shading`` is given."""
+    shading = shading or rng.choice(["flat", "flat", "soft", "airbrush"])
     traits["shading"] = str(shading)
     lab = color.rgb2lab(base[None, None])[0, 0]
     dark = color.lab2rgb((lab - [rng.uniform(12, 25), 0, 0])[None, None])[0, 0]
@@ -217,7 +221,7 @@ def _shaded_hair(cv: _Canvas, f: _Frame, base, rng, traits) -> np.ndarray:
     return img
 
 
-def _hair_shapes(f: _Frame, rng, style: str):
+def _hair_shapes(f: _Frame, rng, style: str, traits: dict):
     """Back hair and front hair polygons (face frame), by style."""
     back, front = [], []
     crown = _ellipse(0, -0.2, 0.68, 0.72)
@@ -254,24 +258,37 @@ def _hair_shapes(f: _Frame, rng, style: str):
             front.append(_lock((s * 0.5, -0.3), (s * rng.uniform(0.45, 0.65), rng.uniform(0.35, 0.9)),
                                rng.uniform(0.12, 0.22), s * rng.uniform(-0.05, 0.1)))
     if rng.uniform() < 0.4:  # an ahoge
+        traits["ahoge"] = True
         front.append(_lock((0.02, -0.9), (rng.uniform(-0.3, 0.3), -1.2), 0.07, rng.uniform(-0.4, 0.4)))
     return [f(p) for p in back], [f(p) for p in front]
 
 
 def generate(seed: int, size: int = 512, kind: str = "color") -> Drawing:
-    """One drawing (``kind`` color or lines) of ``size`` x ``size`` pixels from ``seed``."""
+    """One drawing (``kind`` color, lines or flat) of ``size`` x ``size`` pixels from ``seed``."""
+    if kind not in KINDS:
+        raise ValueError(f"kind {kind!r}: expected one of {', '.join(KINDS)}")
     rng = np.random.default_rng(seed)
     traits: dict = {}
-    lines = kind == "lines"
-    lw = 0.0 if (not lines and rng.uniform() < 0.25) else float(rng.choice([1.0, 1.5, 2.5]))
+    lines, flat = kind == "lines", kind == "flat"
+    if flat:
+        lw = float(rng.choice([1.5, 2.5]))
+    else:
+        lw = 0.0 if (not lines and rng.uniform() < 0.25) else float(rng.choice([1.0, 1.5, 2.5]))
     traits["line_width"] = lw
     cv = _Canvas(size, rng, lw, lines)
     face_w = size * rng.uniform(0.26, 0.4)
     centre = (size * rng.uniform(0.4, 0.6), size * rng.uniform(0.42, 0.55))
-    tilt = float(rng.uniform(-22, 22)) if rng.uniform() < 0.5 else float(rng.uniform(-5, 5))
+    if flat:
+        tilt = float(rng.uniform(-3, 3))
+    else:
+        tilt = float(rng.uniform(-22, 22)) if rng.uniform() < 0.5 else float(rng.uniform(-5, 5))
     traits["tilt_deg"] = round(tilt, 1)
     f = _Frame(centre, face_w, tilt)
-    if not lines:
+    if flat:
+        paper = color.hsv2rgb([[[rng.uniform(0.05, 0.12), rng.uniform(0.0, 0.1), rng.uniform(0.94, 1.0)]]])[0, 0]
+        cv.rgb[:] = paper
+        traits["background"] = "paper"
+    elif not lines:
         _background(cv, rng, traits)
     hair_rgb, hair_kind = _hair_colours(rng)
     traits["hair"] = hair_kind
@@ -279,10 +296,17 @@ def generate(seed: int, size: int = 512, kind: str = "color") -> Drawing:
     ink = np.array([0.1, 0.08, 0.1]) if rng.uniform() < 0.6 else 0.45 * hair_rgb
     style = str(rng.choice(["bob", "long", "twintails", "spiky", "long"]))
     traits["style"] = style
-    fill = _shaded_hair(cv, f, hair_rgb, rng, traits)
-    back, front = _hair_shapes(f, rng, style)
+    fill = _shaded_hair(cv, f, hair_rgb, rng, traits, shading="flat" if flat else None)
+    back, front = _hair_shapes(f, rng, style, traits)
     for p in back:
         cv.paint(cv.mask(p), fill, HAIR, ink)
+    if flat:  # the head alone, as in docs/drawings
+        cv.paint(cv.mask(f(_face_outline())), skin, FACE, ink)
+        for p in front:
+            cv.paint(cv.mask(p), fill, HAIR, ink)
+        rgb, hair, hair_lines = _finish(cv, rng, size, False, traits, clean=True)
+        box = (centre[0] - face_w / 2, centre[1] - face_w / 2, centre[0] + face_w / 2, centre[1] + face_w / 2)
+        return Drawing(rgb, hair, hair_lines, tuple(float(v) for v in box), seed, kind, traits)
     # Neck and clothes (a collar, often dark).
     cv.paint(cv.mask(f(np.array([[-0.17, 0.2], [0.17, 0.2], [0.2, 0.85], [-0.2, 0.85]]))), skin * 0.93, OTHER, ink)
     cloth = color.hsv2rgb([[[rng.uniform(0, 1), rng.uniform(0, 0.7), rng.uniform(0.1, 0.9)]]])[0, 0]
@@ -358,7 +382,10 @@ def _accessories(cv: _Canvas, f: _Frame, rng, skin, ink, traits) -> None:
         cv.paint(cv.mask(f(hand)), skin, OTHER, ink)
 
 
-def _finish(cv: _Canvas, rng, size: int, lines: bool, traits) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _finish(cv: _Canvas, rng, size: int, lines: bool, traits, clean: bool = False
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The drawing at its size, its hair and its hair lines; unless ``clean`` (a rasterised
+    vector drawing), sometimes soft (upscaled), noisy and JPEG-compressed."""
     def down(a):
         return a.reshape(size, 2, size, 2, *a.shape[2:]).mean(axis=(1, 3))
 
@@ -374,6 +401,8 @@ def _finish(cv: _Canvas, rng, size: int, lines: bool, traits) -> tuple[np.ndarra
         rgb = np.repeat((paper * (1 - down(cv.ink)))[..., None], 3, -1)
     else:
         rgb = down(cv.rgb)
+    if clean:
+        return rgb, hair, hair_lines
     if rng.uniform() < 0.35:  # upscaled: soft edges
         traits["soft_edges"] = True
         sigma = rng.uniform(0.8, 1.6)

@@ -25,7 +25,7 @@ from diffhair.runtime import peak_memory_mb, release_compiled_near_map_limit
 from diffhair.templates import TEMPLATES
 
 from . import report
-from .drawings import generate, save
+from .drawings import KINDS, generate, save
 from .head import BODIES, HEADS
 from .metrics import chamfer, iou, silhouette_chamfer
 from .options import FitOptions
@@ -41,7 +41,7 @@ DRAWING_SIZE = 512
 class EvalOptions:
     count: int = 12
     seed: int = 4000  # first seed; the drawings are seed, seed + 1, ... (docs/fitting.md: which are used)
-    kind: str = "color"  # color or lines
+    kind: str = "color"  # color, lines, or flat (the docs/drawings kind, fitted in colour mode)
     given: str = "truth"  # truth: the true hair mask and face box; auto: both found
     steps: int = 150
     size: int = 256  # the fits' working resolution
@@ -55,8 +55,8 @@ class EvalOptions:
             raise DiffhairError(f"--generated {self.count}: expected 1 to 10000 drawings")
         if not 0 <= self.seed < 2**31 - self.count:
             raise DiffhairError(f"--seed {self.seed}: expected 0 to {2**31 - 1 - self.count}")
-        if self.kind not in ("color", "lines"):
-            raise DiffhairError(f"--mode {self.kind}: expected color or lines")
+        if self.kind not in KINDS:
+            raise DiffhairError(f"--mode {self.kind}: expected one of {', '.join(KINDS)}")
         if self.given not in GIVEN:
             raise DiffhairError(f"--given {self.given}: expected one of {', '.join(GIVEN)}")
         if self.head not in HEADS:
@@ -76,7 +76,8 @@ def evaluate_one(seed: int, out: Path, options: EvalOptions) -> dict:
     if options.given == "truth":
         mask = out / "true_hair.png"
         save_mask(mask, d.hair, d.hair.shape[::-1])
-    fit_options = FitOptions(mode=options.kind, head_box=d.face_box if options.given == "truth" else None,
+    mode = "lines" if options.kind == "lines" else "color"  # flat drawings are colour drawings
+    fit_options = FitOptions(mode=mode, head_box=d.face_box if options.given == "truth" else None,
                              hair_mask=str(mask) if mask else None, steps=options.steps, size=options.size,
                              head=options.head, body=options.body, template=options.template, grow=options.grow)
     row = {"seed": seed, "kind": options.kind, "given": options.given, "traits": d.traits}

@@ -56,6 +56,14 @@ def chest(box, shape) -> np.ndarray:
             & (np.abs(xx - 0.5 * (x0 + x1)) < CHEST_HALF_WIDTH * f))
 
 
+def under_chin_column(box, shape) -> np.ndarray:
+    """A narrow column just under the chin, where a neck shows (``segment.hair_hangs_under_chin``)."""
+    x0, y0, x1, y1 = box
+    f = x1 - x0
+    yy, xx = _grid(shape)
+    return (yy > y1 + 0.05 * f) & (yy < y1 + 0.3 * f) & (np.abs(xx - 0.5 * (x0 + x1)) < 0.1 * f)
+
+
 def below_chin(box, shape) -> np.ndarray:
     """The rows at and below the face box's bottom."""
     return np.broadcast_to((np.arange(shape[0]) >= box[3])[:, None], shape)

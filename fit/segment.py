@@ -32,7 +32,7 @@ from scipy.sparse import csgraph
 from skimage import color, filters, morphology, segmentation, transform
 
 from .metrics import boundary, iou
-from .portrait import below_chin, below_face, border_ring, chest, face_box, lower_face, seed_band
+from .portrait import below_chin, below_face, border_ring, chest, face_box, lower_face, seed_band, under_chin_column
 from .segment_lines import segment_lines
 from .target import HAIR, HIGHLIGHT, _classify_color, _face_probe, _fill_from_regions, palette_clusters
 
@@ -65,6 +65,16 @@ BORDER_HAIR = 0.6
 #: A border colour within RUN_OFF of the hair's colours (or of their shades, where it takes less
 #: than SHADE_ON_BORDER of the border) is hair running off the drawing, not the background.
 RUN_OFF, SHADE_ON_BORDER = 8.0, 0.1
+#: No neck under the chin (a drawing of the head alone, as in docs/drawings): the column there
+#: (``portrait.under_chin_column``) is of the hair's colours or their shades in at least NECKLESS_HAIR
+#: of its pixels and of the face's in under NECKLESS_SKIN. Within NECK_CLASS of a class's colour
+#: or shade counts. The generator's colour drawings, which all draw a neck, have 17 % of the
+#: face's colours there and more (tuning seeds 0-119); its heads alone over long hair 0 %.
+NECKLESS_HAIR, NECKLESS_SKIN, NECK_CLASS = 0.9, 0.05, 10.0
+#: With no neck, a shade of the hair (within NECK_CLASS) on the border is hair running off the
+#: drawing however much of the border it takes, where under LOW_BORDER of it lies on the
+#: border's upper half.
+LOW_BORDER = 0.2
 #: The grown hair runs on into a shade the border showed (``continued_shades``) where they meet
 #: at MEET or more pairs of superpixels, and most of those pairs step by less than SMOOTH and
 #: are not across a line.
@@ -126,9 +136,11 @@ def class_distance(mean: np.ndarray, colours: np.ndarray, shaded: bool = True) -
     return np.min(np.linalg.norm(_weighted(mean)[:, None] - samples[None], axis=-1), axis=1)
 
 
-def colour_classes(lab: np.ndarray, band: np.ndarray, box, border_hair: bool = True) -> dict:
+def colour_classes(lab: np.ndarray, band: np.ndarray, box, border_hair: bool = True,
+                   hair_below: bool = False) -> dict:
     """The hair's colours (the band's main colours that are not the face's), the face's (the
-    cheeks' main colours) and the background's (the border's, except hair running off it)."""
+    cheeks' main colours) and the background's (the border's, except hair running off it; with
+    ``hair_below``, every shade of the hair's that lies on the border's lower part is that)."""
     h, w = lab.shape[:2]
     ys, xs = _face_probe(box, h, w)
     face = main_colours(lab[ys, xs].reshape(-1, 3), 0.2)
@@ -144,8 +156,15 @@ def colour_classes(lab: np.ndarray, band: np.ndarray, box, border_hair: bool = T
         nearest = np.argmin(np.linalg.norm(on_border[:, None] - back[None], axis=-1), axis=1)
         taken = np.bincount(nearest, minlength=len(back)) / len(on_border)
         itself = class_distance(back, hair, shaded=False) < RUN_OFF
-        shade = (class_distance(back, hair) < RUN_OFF) & (taken < SHADE_ON_BORDER)
-        back = back[~itself & ~shade]
+        shade = class_distance(back, hair) < RUN_OFF
+        few = taken < SHADE_ON_BORDER
+        if hair_below:  # as loose as the test that found the hair hanging there
+            upper = (np.arange(h)[:, None] < h / 2) & np.ones((1, w), bool)
+            up = np.bincount(nearest[upper[border_ring((h, w))]], minlength=len(back))
+            low = up < LOW_BORDER * np.maximum(np.bincount(nearest, minlength=len(back)), 1)
+            shade |= low & (class_distance(back, hair) < NECK_CLASS)
+            few |= low
+        back = back[~itself & ~(shade & few)]
     return {"hair": hair, "face": face, "background": back}
 
 
@@ -219,13 +238,22 @@ def _segment_color(rgb: np.ndarray, box):
         return np.bincount(labels[where].ravel(), minlength=n) / np.maximum(count, 1)
 
     shape = (h, w)
-    off_body, seeds = share(below_face(box, shape)) < 0.5, share(band) > 0.5
+    learnt = colour_classes(clean, band & ~strokes, box)
+    # A head drawn alone, its hair hanging under the chin where a neck would be: no body is
+    # looked for there, and the hair's shades on the border's lower part are the hair's own.
+    body = not hair_hangs_under_chin(clean[under_chin_column(box, shape) & ~strokes], learnt)
+    if not body:
+        learnt = colour_classes(clean, band & ~strokes, box, hair_below=True)
+    off_body = share(below_face(box, shape)) < 0.5 if body else np.ones(n, bool)
+    seeds = share(band) > 0.5
     at_chest, under_chin = share(chest(box, shape)) > 0.3, share(below_chin(box, shape))
     at_lower_face, in_face_box = share(lower_face(box, shape)) > 0.5, share(face_box(box, shape))
     # The clothes: the drawing's pieces (not only the grown hair's: a collar the hair grows into
     # at the shoulder need not grow as far as the chest) that reach the chest and lie all but
-    # wholly below the chin. They do not depend on what grows, so they are found once.
-    clothes = not_hair(pieces(pairs, on_line, mean, np.ones(n, bool)), count, at_chest, under_chin, 0.95)
+    # wholly below the chin. They do not depend on what grows, so they are found once. A head
+    # drawn alone has none.
+    clothes = not_hair(pieces(pairs, on_line, mean, np.ones(n, bool)), count, at_chest if body else np.zeros(n, bool),
+                       under_chin, 0.95)
 
     def own_colour(classes):
         return class_distance(mean, classes["hair"], shaded=False) < OWN_COLOUR
@@ -262,7 +290,6 @@ def _segment_color(rgb: np.ndarray, box):
         loose = (class_distance(mean, learnt["hair"]) > POSTER_SHADE) & ~own_colour(learnt)
         return hair & ~clothes & ~face & ~posters(piece, labels, hair, seeds, loose, count, box[1])
 
-    learnt = colour_classes(clean, band & ~strokes, box)
     classes = dict(learnt)  # growing adds to the hair's colours
     hair = grown(classes)
     continued = continued_shades(mean, pairs, on_line, hair, classes)
@@ -283,6 +310,16 @@ def _segment_color(rgb: np.ndarray, box):
         classes = colour_classes(clean, band & ~strokes, box, border_hair=False)
         hair = grown(classes)
     return hair[labels], band, classes, classes["allowed"][labels]
+
+
+def hair_hangs_under_chin(column: np.ndarray, classes: dict) -> bool:
+    """Whether the column under the chin (its pixels' Lab colours) shows the hair alone, with no
+    neck: a head drawn alone, its long hair hanging behind it."""
+    if not len(column):
+        return False
+    hair = float(np.mean(class_distance(column, classes["hair"]) < NECK_CLASS))
+    skin = float(np.mean(class_distance(column, classes["face"]) < NECK_CLASS))
+    return hair >= NECKLESS_HAIR and skin < NECKLESS_SKIN
 
 
 def continued_shades(mean, pairs, on_line, hair, classes) -> np.ndarray:

@@ -22,7 +22,7 @@ import numpy as np
 
 from diffhair.camera import default_head_box
 
-from .drawings import generate
+from .drawings import KINDS, generate
 from .face import find_face
 from .metrics import box_iou, iou
 from .segment import segment
@@ -30,6 +30,7 @@ from .segment import segment
 
 def evaluate(seed: int, kind: str, size: int = 512) -> dict:
     d = generate(seed, size, kind)
+    kind = "lines" if kind == "lines" else "color"  # flat drawings are colour drawings
     given = segment(d.rgb, d.face_box, kind)
     face = find_face(d.rgb, kind)
     row = {"seed": seed, "iou": iou(given.hair, d.hair), "confidence": given.confidence,
@@ -76,7 +77,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m diffhair.fit.segment_eval", description=__doc__.split("\n\n")[0])
     ap.add_argument("first", type=int)
     ap.add_argument("stop", type=int, help="one past the last seed")
-    ap.add_argument("--kind", choices=["color", "lines"], default="color")
+    ap.add_argument("--kind", choices=KINDS, default="color", help="flat: the docs/drawings kind")
     ap.add_argument("--sheet", type=Path, help="contact sheet PNG, worst first")
     ap.add_argument("--json", type=Path, help="the per-seed rows as JSON")
     ap.add_argument("-q", "--quiet", action="store_true", help="only the summary")

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from PIL import Image
+from scipy import ndimage
 
 from diffhair.cli import main
 from diffhair.fit.drawings import generate
@@ -72,6 +73,40 @@ def test_segments_generated_illustrations():
         old.append(iou((labels == HAIR) | (labels == HIGHLIGHT), d.hair))
     assert np.mean(new) > 0.82 and min(new) > 0.65, new
     assert np.mean(new) > np.mean(old) + 0.2, (new, old)
+
+
+def test_flat_drawings_are_heads_alone_on_plain_paper():
+    """The generator's docs/drawings kind: upright, outlined, flat cel, no body, face features
+    or accessories, no soft edges or compression; colour drawings of the same seed differ."""
+    for seed in (0, 1, 5):
+        d = generate(seed, 256, "flat")
+        t = d.traits
+        assert t["background"] == "paper" and t["shading"] == "flat" and abs(t["tilt_deg"]) <= 3
+        assert not {"accessory", "glasses", "hand", "collar", "blush", "jpeg", "soft_edges"} & set(t)
+        assert d.hair_lines.any() and d.kind == "flat"
+        # Away from the hair and the face: one plain paper colour.
+        x0, y0, x1, y1 = d.face_box
+        head = d.hair.copy()
+        head[int(y0) - 4:int(y1) + 8, int(x0) - 4:int(x1) + 4] = True
+        away = ~ndimage.binary_dilation(head, iterations=3)
+        assert away.mean() > 0.2
+        paper = np.median(d.rgb[away], axis=0)
+        assert paper.min() > 0.85
+        assert np.mean(np.abs(d.rgb[away] - paper).max(axis=-1) < 0.01) > 0.999  # but thin tips' ink
+        assert not np.array_equal(d.rgb, generate(seed, 256, "color").rgb)
+    with pytest.raises(ValueError, match="kind"):
+        generate(0, 64, "sketch")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 11, 39])
+def test_long_hair_below_a_head_drawn_alone_is_hair(seed):
+    """A head drawn alone (no neck under the chin) with long hair whose shadow band runs off the
+    drawing's bottom: the shadow is the hair's, not the background's, and no body is looked for
+    under the chin (0.28, 0.34 and 0.31 IoU before, the shadow sheet lost)."""
+    d = generate(seed, 512, "flat")
+    assert d.traits["style"] == "long"
+    assert iou(segment(d.rgb, d.face_box, "color").hair, d.hair) > 0.97
 
 
 @pytest.mark.slow
