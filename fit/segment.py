@@ -55,6 +55,10 @@ OWN_COLOUR = 6.0
 #: Where the palette's hair and the grown hair overlap by this IoU, the drawing is flat cel and
 #: the palette's (exact at the lines) is taken.
 AGREE = 0.85
+#: ... unless the palette's hair covers over PALETTE_FACE of the lower middle of the face
+#: (``portrait.lower_face``, skin in a portrait): the face, which the palette took for hair in
+#: two heads drawn alone (flat seeds 5095 and 5115).
+PALETTE_FACE = 0.5
 #: A boundary pixel is on an edge where the drawing's colour gradient exceeds this (Lab per px).
 EDGE = 6.0
 #: Cut into pieces along its lines and colour steps over this, the grown hair shows what other
@@ -433,6 +437,12 @@ def flat_hair(rgb: np.ndarray, head_box) -> np.ndarray:
     return (labels == HAIR) | (labels == HIGHLIGHT)
 
 
+def palette_takes_the_face(flat: np.ndarray, head_box) -> bool:
+    """Whether the palette's hair ``flat`` covers most of the lower middle of the face."""
+    face = lower_face(head_box, flat.shape)
+    return bool(face.any() and flat[face].mean() > PALETTE_FACE)
+
+
 def segment(rgb: np.ndarray, head_box, mode: str = "color") -> Segmentation:
     """The hair of a drawing (float RGB) with its face box in pixels (see ``face.find_face``
     when there is none)."""
@@ -447,7 +457,7 @@ def segment(rgb: np.ndarray, head_box, mode: str = "color") -> Segmentation:
         hair, band, classes, allowed = _segment_color(small, box)
         hair = refine_rim(up(hair), rgb, classes, up(allowed), max(2, round(2 / k)))
         flat = flat_hair(rgb, head_box)
-        if iou(flat, hair) > AGREE:
+        if iou(flat, hair) > AGREE and not palette_takes_the_face(flat, head_box):
             hair = flat
     else:
         hair, band = segment_lines(small, box)

@@ -99,11 +99,12 @@ def test_flat_drawings_are_heads_alone_on_plain_paper():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", [0, 11, 39])
+@pytest.mark.parametrize("seed", [0, 11, 39, 5095])
 def test_long_hair_below_a_head_drawn_alone_is_hair(seed):
     """A head drawn alone (no neck under the chin) with long hair whose shadow band runs off the
     drawing's bottom: the shadow is the hair's, not the background's, and no body is looked for
-    under the chin (0.28, 0.34 and 0.31 IoU before, the shadow sheet lost)."""
+    under the chin (0.28, 0.34 and 0.31 IoU before, the shadow sheet lost). Once the sheet was
+    found, seed 5095's palette mask agreed with it and took its place, face and all (0.87)."""
     d = generate(seed, 512, "flat")
     assert d.traits["style"] == "long"
     assert iou(segment(d.rgb, d.face_box, "color").hair, d.hair) > 0.97
