@@ -5,10 +5,10 @@ over the shoulder that no template has stays uncovered however long Adam runs, w
 strands at the back of the head, hidden behind it and the front hair, take no part in the
 picture. Between Adam steps, as 3D Gaussian splatting moves its Gaussians, :func:`regrow` lays
 such strands (:func:`free_strands`: hidden ones, and those that show only over other hair)
-along the uncovered regions (and the thin tufts, an ahoge, that reach far out) instead: each region's middle line is traced from where it meets
-the fitted hair (or comes nearest the head) to its far end, lifted to the depth of the head's
-centre (in front of the head where it crosses the head's image), rooted on the scalp next to it,
-and given the region's thickness. The model keeps its sizes (strands, control points,
+along the uncovered regions (and the thin tufts, an ahoge, that reach far out) instead: each
+region's middle line is traced from where it meets the fitted hair (or comes nearest the head)
+to its far end, lifted to the depth of the head's centre (in front of the head where it crosses
+the head's image), rooted on the scalp next to it, and given the region's thickness. The model keeps its sizes (strands, control points,
 particles), so nothing compiles again.
 """
 

@@ -70,8 +70,8 @@ BORDER_HAIR = 0.6
 #: than SHADE_ON_BORDER of the border) is hair running off the drawing, not the background.
 RUN_OFF, SHADE_ON_BORDER = 8.0, 0.1
 #: No neck under the chin (a drawing of the head alone, as in docs/drawings): the column there
-#: (``portrait.under_chin_column``) is of the hair's colours or their shades in at least NECKLESS_HAIR
-#: of its pixels and of the face's in under NECKLESS_SKIN. Within NECK_CLASS of a class's colour
+#: (``portrait.under_chin_column``) is of the hair's colours or their shades in at least
+#: NECKLESS_HAIR of its pixels and of the face's in under NECKLESS_SKIN. Within NECK_CLASS of a class's colour
 #: or shade counts. The generator's colour drawings, which all draw a neck, have 17 % of the
 #: face's colours there and more (tuning seeds 0-119); its heads alone over long hair 0 %.
 NECKLESS_HAIR, NECKLESS_SKIN, NECK_CLASS = 0.9, 0.05, 10.0
