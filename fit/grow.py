@@ -32,8 +32,9 @@ from .footprints import exclusive_pixels, head_hits, particle_footprints, strand
 #: An uncovered region must hold at least this share of the drawn hair, and this many pixels.
 MIN_SHARE = 0.01
 MIN_PIXELS = 24
-#: A tuft (an ahoge, a spike's point): a thin uncovered region, too thin for the opening that
-#: takes slivers away, counts where it reaches this many head radii out from the covered hair.
+#: A tuft (an ahoge, a spike's point): an uncovered region too thin for the opening that takes
+#: slivers away, or too small for MIN_SHARE, counts where it reaches this many head radii out
+#: from the covered hair.
 #: The slivers along the covered hair's edge reach a pixel or two; the generator's ahoges reach
 #: 0.45 to 0.5 radii past a fitted crown (tuning seeds 20 to 31).
 TUFT_REACH = 0.35
@@ -86,10 +87,13 @@ def uncovered_regions(owner: np.ndarray, hair: np.ndarray) -> list[np.ndarray]:
 
 def uncovered_tufts(owner: np.ndarray, hair: np.ndarray, reach_px: float,
                     regions: list[np.ndarray] = ()) -> list[np.ndarray]:
-    """The drawn tufts no strand covers (an ahoge, a spike's point): thin uncovered regions,
-    apart from ``regions``, that reach ``reach_px`` or farther from the covered hair, farthest
-    first. A tuft is the gap's pixels more than a sliver's width from the covered hair, so it is
-    not joined to the slivers along the edge it leaves."""
+    """The drawn tufts no strand covers (an ahoge, a spike's point): uncovered regions, apart
+    from ``regions``, too thin or too small for them (at least MIN_PIXELS), that reach
+    ``reach_px`` or farther from the covered hair, farthest first. A tuft is the gap's pixels
+    more than a sliver's width from the covered hair, so it is not joined to the slivers along
+    the edge it leaves. With nothing covered there is nothing for a tuft to leave."""
+    if not (owner >= 0).any():
+        return []
     gap = hair & (owner < 0)
     reach = ndimage.distance_transform_edt(owner < 0)
     lab = label(gap & (reach > 1.5), connectivity=2)

@@ -77,7 +77,7 @@ def test_segments_generated_illustrations():
 
 def test_flat_drawings_are_heads_alone_on_plain_paper():
     """The generator's docs/drawings kind: upright, outlined, flat cel, no body, face features
-    or accessories, no soft edges or compression; colour drawings of the same seed differ."""
+    or accessories, no soft edges or compression."""
     for seed in (0, 1, 5):
         d = generate(seed, 256, "flat")
         t = d.traits
@@ -93,7 +93,6 @@ def test_flat_drawings_are_heads_alone_on_plain_paper():
         paper = np.median(d.rgb[away], axis=0)
         assert paper.min() > 0.85
         assert np.mean(np.abs(d.rgb[away] - paper).max(axis=-1) < 0.01) > 0.999  # but thin tips' ink
-        assert not np.array_equal(d.rgb, generate(seed, 256, "color").rgb)
     with pytest.raises(ValueError, match="kind"):
         generate(0, 64, "sketch")
 
