@@ -34,6 +34,11 @@ HAIR, FACE, OTHER = 1, 2, 3  # owners of the fill regions (ground truth)
 KINDS = ("color", "lines", "flat")
 
 
+def mode_of(kind: str) -> str:
+    """The fit's and the segmentation's mode for a drawing of ``kind``: flat drawings are colour."""
+    return "lines" if kind == "lines" else "color"
+
+
 @dataclass
 class Drawing:
     rgb: np.ndarray  # (H, W, 3) float in [0, 1]

@@ -25,7 +25,7 @@ from diffhair.runtime import peak_memory_mb, release_compiled_near_map_limit
 from diffhair.templates import TEMPLATES
 
 from . import report
-from .drawings import KINDS, generate, save
+from .drawings import KINDS, generate, mode_of, save
 from .head import BODIES, HEADS
 from .metrics import chamfer, iou, silhouette_chamfer
 from .options import FitOptions
@@ -76,8 +76,7 @@ def evaluate_one(seed: int, out: Path, options: EvalOptions) -> dict:
     if options.given == "truth":
         mask = out / "true_hair.png"
         save_mask(mask, d.hair, d.hair.shape[::-1])
-    mode = "lines" if options.kind == "lines" else "color"  # flat drawings are colour drawings
-    fit_options = FitOptions(mode=mode, head_box=d.face_box if options.given == "truth" else None,
+    fit_options = FitOptions(mode=mode_of(options.kind), head_box=d.face_box if options.given == "truth" else None,
                              hair_mask=str(mask) if mask else None, steps=options.steps, size=options.size,
                              head=options.head, body=options.body, template=options.template, grow=options.grow)
     row = {"seed": seed, "kind": options.kind, "given": options.given, "traits": d.traits}

@@ -71,9 +71,10 @@ BORDER_HAIR = 0.6
 RUN_OFF, SHADE_ON_BORDER = 8.0, 0.1
 #: No neck under the chin (a drawing of the head alone, as in docs/drawings): the column there
 #: (``portrait.under_chin_column``) is of the hair's colours or their shades in at least
-#: NECKLESS_HAIR of its pixels and of the face's in under NECKLESS_SKIN. Within NECK_CLASS of a class's colour
-#: or shade counts. The generator's colour drawings, which all draw a neck, have 17 % of the
-#: face's colours there and more (tuning seeds 0-119); its heads alone over long hair 0 %.
+#: NECKLESS_HAIR of its pixels and of the face's in under NECKLESS_SKIN. Within NECK_CLASS of a
+#: class's colour or shade counts. The generator's colour drawings, which all draw a neck, have
+#: 17 % of the face's colours there and more (tuning seeds 0-119); its heads alone over long
+#: hair 0 %.
 NECKLESS_HAIR, NECKLESS_SKIN, NECK_CLASS = 0.9, 0.05, 10.0
 #: With no neck, a shade of the hair (within NECK_CLASS) on the border is hair running off the
 #: drawing however much of the border it takes, where under LOW_BORDER of it lies on the
@@ -152,20 +153,21 @@ def colour_classes(lab: np.ndarray, band: np.ndarray, box, border_hair: bool = T
     not_face = class_distance(hair, face) > 5.0
     if not_face.any():
         hair = hair[not_face]
-    on_border = lab[border_ring((h, w))]
+    ring = border_ring((h, w))
+    on_border = lab[ring]
     back = main_colours(on_border, 0.05)
     if border_hair and len(back):
         # The hair's own colours on the border are hair running off the drawing, and so are
         # its shades where they take only a little of the border (a lock's shadow band).
         nearest = np.argmin(np.linalg.norm(on_border[:, None] - back[None], axis=-1), axis=1)
-        taken = np.bincount(nearest, minlength=len(back)) / len(on_border)
+        counts = np.bincount(nearest, minlength=len(back))
+        taken = counts / len(on_border)
         itself = class_distance(back, hair, shaded=False) < RUN_OFF
         shade = class_distance(back, hair) < RUN_OFF
         few = taken < SHADE_ON_BORDER
         if hair_below:  # as loose as the test that found the hair hanging there
-            upper = (np.arange(h)[:, None] < h / 2) & np.ones((1, w), bool)
-            up = np.bincount(nearest[upper[border_ring((h, w))]], minlength=len(back))
-            low = up < LOW_BORDER * np.maximum(np.bincount(nearest, minlength=len(back)), 1)
+            upper = np.nonzero(ring)[0] < h / 2  # each border pixel's row, in on_border's order
+            low = np.bincount(nearest[upper], minlength=len(back)) < LOW_BORDER * np.maximum(counts, 1)
             shade |= low & (class_distance(back, hair) < NECK_CLASS)
             few |= low
         back = back[~itself & ~(shade & few)]

@@ -22,7 +22,7 @@ import numpy as np
 
 from diffhair.camera import default_head_box
 
-from .drawings import KINDS, generate
+from .drawings import KINDS, generate, mode_of
 from .face import find_face
 from .metrics import box_iou, iou
 from .segment import segment
@@ -30,7 +30,7 @@ from .segment import segment
 
 def evaluate(seed: int, kind: str, size: int = 512) -> dict:
     d = generate(seed, size, kind)
-    kind = "lines" if kind == "lines" else "color"  # flat drawings are colour drawings
+    kind = mode_of(kind)
     given = segment(d.rgb, d.face_box, kind)
     face = find_face(d.rgb, kind)
     row = {"seed": seed, "iou": iou(given.hair, d.hair), "confidence": given.confidence,
