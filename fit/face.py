@@ -5,22 +5,12 @@ anime faces are small under a large mass of hair, and everything that reads the 
 band of ``segment``, the default framing of the head) assumes that.
 
 The face is the skin-coloured region (in line art: the region the lines enclose) with a pair
-of eyes in it: two holes of about one size side by side. The eyes give the face's tilt, its
-centre line and the row its width is read on; the chin is the lowest point of the region on the
-centre line. Where no region has eyes, there is no face to be found and the caller falls back to
-the default framing.
-
-Line art's eyes are often rings left open where the fringe's points meet them, or lenses the
-fringe touches, so no hole of the face: where no face is found, an eye is looked for as a blob
-that the ink encloses (rays from it meet ink on nearly every side) below which the face runs on
-to a chin.
-
-Colour drawings add four things. An eye holds a pupil (or lashes) darker than the face, which
-specks of a headband or of a wall's texture do not. An eye that the hair runs into (a spike's
-tip, a side lock, the arms of glasses) is no hole of the region: it is found as a round blob of
-no skin mostly ringed by the face, with a pupil in it. A ground of the skin's colours is one
-region with the face: it is cut along the drawing's colour edges. And where no face is found,
+of eyes in it (:mod:`~diffhair.fit.eyes`). In colour, a ground of the skin's colours is one
+region with the face: it is cut along the drawing's colour edges; and where no face is found,
 every region is cut so, and looked at again (skin-coloured hair with no line round the face).
+Where no region has eyes, a colour drawing may show a face drawn without features (the
+docs/drawings kind): the skin-coloured region of a face's shape that the hair frames. Where
+neither is found, the caller falls back to the default framing.
 """
 
 from __future__ import annotations
@@ -31,9 +21,8 @@ import numpy as np
 from scipy import ndimage
 from skimage import color, filters, morphology
 
-#: Anime proportions, used where the drawing hides a measure: eye centres lie about this share of
-#: the face's width apart, and the chin about this many face widths below the eyes.
-EYE_SPACING, EYES_TO_CHIN = 0.42, 0.45
+from .eyes import EYE_SPACING, EYES_TO_CHIN, chin_depth, enclosed_eyes, eye_frame, region_eyes, ringed_eyes
+
 #: Regions smaller than this share of the drawing are not a face.
 MIN_FACE_SHARE = 0.004
 #: The closings that cut eyes off the fringe: a few pixels, then these multiples of GAP_SHARE of
@@ -41,35 +30,33 @@ MIN_FACE_SHARE = 0.004
 #: which only the wider one cuts; in line art it found wrong pairs (3 of 60 tuning drawings).
 GAP_SHARE = 0.04
 GAP_STEPS = {"color": (1, 2), "lines": (1,)}
-#: Line art: the ring of an eye is closed over gaps of this many pixels. An eye's hole is at
-#: least EYE_AREA times the square of the eyes' spacing, and at least EYE_INK of it, EYE_RIM
-#: pixels in from its rim, is ink (an iris, a pupil, a highlight's ring).
-EYE_CLOSE, EYE_AREA, EYE_INK, EYE_RIM = 3, 0.03, 0.1, 2
-#: Line art's last try, for eyes that are no hole of the face (rings open where the fringe's
-#: points meet them, lenses touching the fringe): an eye is a blob of no ink that at least
-#: ENCLOSED_RAYS of RAYS rays from each of its pixels leave within a reach, tried at these
-#: shares of the region's width, smallest first. The face runs on below such a pair to a chin,
-#: and at most ABOVE_EYES of it lies above them (pockets of the hair over the neck do neither).
-RAYS, ENCLOSED_RAYS, ENCLOSED_REACH, ABOVE_EYES = 16, 14, (0.1, 0.13, 0.16, 0.2), 0.45
-#: Colour drawings: at most this share of an eye's rim lies outside the face (where a closing cut
-#: it off the fringe).
-OPEN_RIM = 0.1
-#: Colour drawings whose eyes no closing cuts off the hair (a fringe spike's tip, a side lock or
-#: the arms of glasses run into them): an eye (or a lens round it) is a round blob of no skin, at
-#: most EYE_RADIUS of the region's width in radius, and at least RING_SKIN of a circle RING_OUT
-#: times its radius round it is the face; its darkest tenth (a pupil, the lashes) is under
-#: EYE_DARK of the face's median lightness (so is an eye's found as a hole: specks of a headband
-#: or a wall's texture are not). EDGE: the Sobel magnitude (of RGB in 0-1) of the colour edges
-#: that part a face from a ground of its colours.
-EYE_RADIUS, RING_SKIN, RING_OUT, EYE_DARK = 0.18, 0.5, 1.5, 0.7
+#: A face is at most this many times as wide as its region (its eyes' spacing says how wide).
+FACE_WIDER = 1.4
+#: The Sobel magnitude (of RGB in 0-1) of the colour edges that part a face from a ground of its
+#: colours.
 EDGE = 0.03
+#: Faces drawn without features (no region has eyes): the face is a region of skin off the
+#: drawing's border, FEATURELESS_ASPECT tall for its width (the fringe covers its top), at least
+#: FEATURELESS_SOLID of its convex hull (a fringe's points notch it), and at most FEATURELESS_OPEN
+#: of a ring round its upper half is the open ground (pixels within GROUND_DE of the border's
+#: colour, joined to the border). It is skin throughout (at least FEATURELESS_SKIN of it with its
+#: holes filled), and at most FEATURELESS_LOW_NOTCHES of what its hull adds lies in its lower half
+#: (the face's notches, where the fringe's points cut in, are at its top; on the flat kind's tuning
+#: seeds, faces had 0.03 to 0.04 there, a hair mass over them 0.9, other regions 0.5 or so).
+FEATURELESS_ASPECT, FEATURELESS_SOLID, FEATURELESS_OPEN = (0.45, 1.4), 0.75, 0.25
+FEATURELESS_SKIN, FEATURELESS_LOW_NOTCHES = 0.8, 0.35
+GROUND_DE = 8.0
+#: Its width is its widest row's, or where side locks hang over its cheeks, the diameter of the
+#: circle through its jaw, up to JAW_WIDER times that row (a round face; a pointed chin's circle is
+#: narrower than the face, and the row is kept).
+JAW_WIDER = 1.5
 
 
 @dataclass
 class Face:
     box: tuple[float, float, float, float]  # x0, y0, x1, y1 in pixels, the head box's meaning
     tilt_deg: float  # of the eye line, image plane, clockwise positive (y down)
-    eyes: tuple[tuple[float, float], tuple[float, float]]
+    eyes: tuple[tuple[float, float], tuple[float, float]] | None  # None: a face drawn without them
 
 
 def _skin(rgb: np.ndarray, mode: str) -> np.ndarray:
@@ -83,220 +70,20 @@ def _skin(rgb: np.ndarray, mode: str) -> np.ndarray:
     hue = np.degrees(np.arctan2(lab[..., 2], lab[..., 1]))
     return (lab[..., 0] > 50) & (chroma > 4) & (chroma < 45) & (hue > 15) & (hue < 85)
 
-
-def _side_by_side(dy: float, dx: float, width: float) -> bool:
-    """Two eyes ``(dy, dx)`` apart: the line through them within 35 degrees of horizontal, apart
-    by a fifth to four fifths of the region's width."""
-    return abs(dy) <= 0.7 * abs(dx) and 0.2 * width < np.hypot(dx, dy) < 0.8 * width
-
-
-def _face_sized(filled: np.ndarray, eyes) -> bool:
-    """A face's area is a few times the square of its eyes' spacing (more with the neck, or
-    with hair of the skin's colour)."""
-    spacing = float(np.hypot(*(eyes[1] - eyes[0])))
-    return 1.5 < filled.sum() / spacing ** 2 < 40
-
-
-def _eye_pair(holes: np.ndarray, width: float, ink: np.ndarray | None = None):
-    """The two holes most like a pair of eyes (similar areas, side by side: the line through them
-    within 35 degrees of horizontal, apart by a fifth to four fifths of the region's width) and
-    how eye-like they are (the smaller's area times the areas' ratio, in widths squared).
-
-    With the drawing's ``ink`` (line art), an eye must also look like one: large for the space
-    between the eyes, and holding an iris or a pupil (ink inside its rim). The gaps between
-    fringe spikes and the knots of strand lines, which also leave pairs of holes, do neither."""
-    labels, n = ndimage.label(holes)
-    if n < 2:
-        return None
-    area = np.bincount(labels.ravel(), minlength=n + 1)[1:].astype(float)
-    if ink is not None:
-        inside = ndimage.binary_erosion(holes, morphology.disk(EYE_RIM))  # the hole without its rim
-        inner = np.bincount(labels[inside], minlength=n + 1)[1:]
-        inked = np.bincount(labels[inside & ink], minlength=n + 1)[1:] / np.maximum(inner, 1)
-    centres = np.array(ndimage.center_of_mass(holes, labels, range(1, n + 1)))  # (y, x)
-    best, best_score = None, 0.0
-    order = np.argsort(area)[::-1][:8]
-    for i in order:
-        for j in order:
-            if j <= i or area[i] < 4 or area[j] < 4:
-                continue
-            dy, dx = centres[j] - centres[i]
-            apart = np.hypot(dx, dy)
-            ratio = min(area[i], area[j]) / max(area[i], area[j])
-            if ratio < 0.33 or not _side_by_side(dy, dx, width):
-                continue
-            if ink is not None and (min(area[i], area[j]) < EYE_AREA * apart ** 2
-                                    or min(inked[i], inked[j]) < EYE_INK):
-                continue
-            score = ratio * min(area[i], area[j])
-            if score > best_score:
-                best, best_score = (centres[i], centres[j]), score
-    if best is None:
-        return None
-    left, right = sorted(best, key=lambda c: c[1])
-    return (left, right), best_score / width ** 2
-
-
-def _holds_pupil(eye: np.ndarray, face_median: float) -> bool:
-    """Whether an eye's pixels (their lightness) hold a pupil or lashes: their darkest tenth is
-    under EYE_DARK of the face's median lightness. Specks of a headband or of a wall's texture,
-    and bits of skin-coloured hair, hold none."""
-    return eye.size > 0 and float(np.percentile(eye, 10)) < EYE_DARK * face_median
-
-
-def _eye_sized(labels: np.ndarray, m: int, filled: np.ndarray) -> np.ndarray:
-    """Which of the ``m`` labelled blobs are of an eye's size for the face ``filled`` (index 0,
-    no blob, is not): a few hundredths of it, not the specks of a texture; round glasses'
-    lenses, holes with the eyes inside, reach over an eighth of it each."""
-    sizes = np.bincount(labels.ravel(), minlength=m + 1)
-    keep = (sizes > 1e-3 * filled.sum()) & (sizes < 0.2 * filled.sum())
-    keep[0] = False
-    return keep
-
-
-def _eyes(region: np.ndarray, gap: int, width: int, ink: np.ndarray | None = None,
-          lightness: np.ndarray | None = None):
-    """The eye pair of a region (see _eye_pair) with holes closed off by ``gap`` pixels, and the
-    filled region; None where none is found or the region is not a face's size for those eyes.
-    In line art the ``ink`` says what an eye holds; in colour, the ``lightness`` over the region's
-    box (a colour drawing's eye holds a pupil, :func:`_holds_pupil`)."""
-    pad = np.pad(region, gap)
-    closed = ndimage.binary_closing(pad, morphology.disk(gap))[gap:-gap, gap:-gap]
-    filled = ndimage.binary_fill_holes(closed | region)
-    holes = filled & ~region
-    if ink is not None:
-        # An eye drawn as a ring open at the bottom is a hole of ink only (its inside is the
-        # face's): the ring closed and filled is the eye.
-        holes = ndimage.binary_fill_holes(ndimage.binary_closing(holes, morphology.disk(EYE_CLOSE)))
-    # Opened: the bridge of a pair of glasses does not join the eyes into one hole.
-    holes = ndimage.binary_opening(holes, morphology.disk(min(gap, 3)))
-    lab, m = ndimage.label(holes)
-    keep = _eye_sized(lab, m, filled)
-    if ink is None:
-        # A colour drawing's eye is ringed by the face. A closing wide enough to cut an eye off
-        # the fringe also closes off the hair between the roots of fringe spikes, and those
-        # holes open at the top onto the hair outside.
-        rim = ndimage.binary_dilation(holes) & ~holes
-        near = ndimage.grey_dilation(lab, size=3)  # the hole each rim pixel lies beside
-        outside = np.bincount(near[rim & ~filled], minlength=m + 1)
-        keep &= outside <= OPEN_RIM * np.maximum(np.bincount(near[rim], minlength=m + 1), 1)
-        face_median = float(np.median(lightness[region]))
-        for i in np.nonzero(keep)[0]:
-            keep[i] = _holds_pupil(lightness[lab == i], face_median)
-    found = _eye_pair(keep[lab], width, ink)
-    if found is None:
-        return None
-    eyes, score = found
-    return (eyes, score, filled) if _face_sized(filled, eyes) else None
-
-
-def _ringed_eyes(region: np.ndarray, width: int, lightness: np.ndarray):
-    """The eye pair of a colour drawing's region whose eyes run into the hair, as :func:`_eyes`
-    gives it (or None): each eye is the widest point of a blob of no skin (a peak of the
-    distance to the region), ringed mostly by the region where a spike's tip or a lock meeting
-    it takes only a sector of the ring; the hair's own mass and the spikes, attached to it along
-    their roots, are ringed by hair, and bits of it between them (a highlight) have no pupil.
-    The pair is two of about one radius, side by side. ``lightness`` is the drawing's, over the
-    region's box."""
-    pad = 2
-    inside = np.pad(region, pad)
-    dist = ndimage.distance_transform_edt(~inside)
-    peaks = (dist == ndimage.maximum_filter(dist, size=5)) & (dist >= 3) & (dist <= EYE_RADIUS * width)
-    angles = np.linspace(0.0, 2.0 * np.pi, 48, endpoint=False)
-    face_median = float(np.median(lightness[region]))
-    blobs = []  # (y, x, radius), widest first, one per blob
-    for y, x in sorted(zip(*np.nonzero(peaks)), key=lambda p: -dist[p]):
-        r = float(dist[y, x])
-        ring = RING_OUT * r + 2.0
-        ry = np.clip(np.round(y + ring * np.sin(angles)).astype(int), 0, inside.shape[0] - 1)
-        rx = np.clip(np.round(x + ring * np.cos(angles)).astype(int), 0, inside.shape[1] - 1)
-        if inside[ry, rx].mean() < RING_SKIN or any(np.hypot(y - b[0], x - b[1]) <= b[2] for b in blobs):
-            continue
-        y, x, k = y - pad, x - pad, int(r)
-        y0, x0 = max(y - k, 0), max(x - k, 0)
-        near = lightness[y0:y + k + 1, x0:x + k + 1]
-        ys, xs = np.ogrid[y0:y0 + near.shape[0], x0:x0 + near.shape[1]]
-        if _holds_pupil(near[(ys - y) ** 2 + (xs - x) ** 2 <= r * r], face_median):
-            blobs.append((y, x, r))
-    best, best_score = None, 0.0
-    for i, a in enumerate(blobs):
-        for b in blobs[i + 1:]:
-            dy, dx = b[0] - a[0], b[1] - a[1]
-            ratio = min(a[2], b[2]) / max(a[2], b[2])
-            if ratio < 0.6 or not _side_by_side(dy, dx, width):
-                continue
-            score = ratio * np.pi * min(a[2], b[2]) ** 2  # as _eye_pair's: an area, times the ratio
-            if score > best_score:
-                best, best_score = (np.array(a[:2], float), np.array(b[:2], float)), score
-    if best is None:
-        return None
-    eyes = tuple(sorted(best, key=lambda c: c[1]))
-    filled = ndimage.binary_fill_holes(region)
-    return (eyes, best_score / width ** 2, filled) if _face_sized(filled, eyes) else None
-
-
-def _ray_reach(ink: np.ndarray, reach: int) -> np.ndarray:
-    """How far each pixel's RAYS rays (evenly round it) run before they meet ink: (RAYS, H, W),
-    ``reach + 1`` where they meet none within ``reach`` pixels."""
-    h, w = ink.shape
-    pad = np.pad(ink, reach + 1)
-    out = np.full((RAYS, h, w), reach + 1, np.int16)
-    for k, angle in enumerate(np.linspace(0.0, 2.0 * np.pi, RAYS, endpoint=False)):
-        for d in range(reach, 0, -1):  # nearest last: it overwrites
-            y = reach + 1 + int(round(d * np.sin(angle)))
-            x = reach + 1 + int(round(d * np.cos(angle)))
-            out[k][pad[y:y + h, x:x + w]] = d
-    return out
-
-
-def _enclosed_eyes(region: np.ndarray, width: int, ink: np.ndarray):
-    """The eye pair of a line-art region as :func:`_eyes` gives it (or None), each eye a blob of
-    no ink (in the region or in a lens beside it) that ink encloses within a reach, tried from
-    small to large; the face must run on below the pair to a chin, and lie mostly below it."""
-    filled = ndimage.binary_fill_holes(region)
-    ys, xs = np.nonzero(filled)
-    rays = _ray_reach(ink, max(4, round(max(ENCLOSED_REACH) * width)))
-    for share in ENCLOSED_REACH:
-        enclosed = ((rays <= max(4, round(share * width))).sum(0) >= ENCLOSED_RAYS) & ~ink
-        blobs = ndimage.binary_opening(enclosed, morphology.disk(2))
-        labels, m = ndimage.label(blobs)
-        found = _eye_pair(_eye_sized(labels, m, filled)[labels], width)
-        if found is None:
-            continue
-        eyes, score = found
-        u, v, face_w = _eye_frame(ys, xs, *eyes)
-        below_to_a_chin = _chin(u, v, face_w) is not None and (v < 0).mean() <= ABOVE_EYES
-        if below_to_a_chin and _face_sized(filled, eyes):
-            return eyes, score, filled
-    return None
-
-
-def _eye_frame(ys, xs, left, right):
-    """Pixels ``ys, xs`` in the eyes' frame (u along the eye line, v down the centre line, the
-    origin between the eyes), and the face's width that the eyes' spacing gives."""
-    (ly, lx), (ry, rx) = left, right
-    tilt = np.arctan2(ry - ly, rx - lx)
-    dy, dx = ys - 0.5 * (ly + ry), xs - 0.5 * (lx + rx)
-    c, s = np.cos(tilt), np.sin(tilt)
-    return c * dx + s * dy, -s * dx + c * dy, float(np.hypot(ry - ly, rx - lx)) / EYE_SPACING
-
-
-def _chin(u, v, face_w) -> float | None:
-    """How far below the eyes the region ends on its centre line (the chin), or None where that
-    is no chin: the region runs on (the neck, with no line under the chin) or stops short."""
-    column = (np.abs(u) < 0.12 * face_w) & (v > 0)
-    chin = float(v[column].max()) if column.any() else 0.0
-    return chin if 0.3 * face_w < chin < 0.58 * face_w else None
+def _sides_touched(regions: np.ndarray, n: int) -> np.ndarray:
+    """How many of the drawing's four sides each of the ``n`` labelled regions touches (index 0
+    too: the pixels of no region)."""
+    sides = np.zeros(n + 1, int)
+    for edge in (regions[0], regions[-1], regions[:, 0], regions[:, -1]):
+        sides[np.unique(edge)] += 1
+    return sides
 
 
 def _region_sizes(regions: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Each labelled region's area, and whether it is the ground: round three sides of the
     drawing or more, or too large for a face (label 0, no region, is neither)."""
     area = np.bincount(regions.ravel(), minlength=n + 1)
-    sides = np.zeros(n + 1, int)
-    for edge in (regions[0], regions[-1], regions[:, 0], regions[:, -1]):
-        sides[np.unique(edge)] += 1
-    ground = (sides >= 3) | (area > 0.4 * regions.size)
+    ground = (_sides_touched(regions, n) >= 3) | (area > 0.4 * regions.size)
     ground[0] = False
     return area, ground
 
@@ -308,7 +95,8 @@ def _colour_edges(rgb: np.ndarray) -> np.ndarray:
 
 
 def find_face(rgb: np.ndarray, mode: str = "color") -> Face | None:
-    """The face of a drawing (float RGB), or None where no region has a pair of eyes."""
+    """The face of a drawing (float RGB): the region with a pair of eyes, else a face drawn
+    without features (:func:`_featureless_face`); None where neither is found."""
     skin = _skin(rgb, mode)
     if mode == "lines":
         return _face_among(rgb, mode, skin) or _face_among(rgb, mode, skin, enclosed=True)
@@ -317,7 +105,8 @@ def find_face(rgb: np.ndarray, mode: str = "color") -> Face | None:
     # it, too wide for the eyes' spacing: where no face is found, every region is cut along the
     # colour edges (not at first: that cuts faces along their shading, and lost 53 of the 227
     # tuning faces).
-    return _face_among(rgb, mode, skin, edges) or _face_among(rgb, mode, skin & ~edges)
+    return (_face_among(rgb, mode, skin, edges) or _face_among(rgb, mode, skin & ~edges)
+            or _featureless_face(rgb, skin))
 
 
 def _face_among(rgb: np.ndarray, mode: str, skin: np.ndarray, edges: np.ndarray | None = None,
@@ -348,20 +137,25 @@ def _face_among(rgb: np.ndarray, mode: str, skin: np.ndarray, edges: np.ndarray 
         region = regions[sl] == r
         width = sl[1].stop - sl[1].start
         ink, lightness = ~skin[sl], gray[sl]
-        found = _enclosed_eyes(region, width, ink) if enclosed else None
+        found = enclosed_eyes(region, width, ink) if enclosed else None
         # An eye touching the fringe or a lock is not a hole of the region: a closing of a few
         # pixels, then of a few hundredths of the region's width, cuts it off.
         for gap in () if enclosed else sorted({small, *(max(small, round(k * GAP_SHARE * width))
                                                         for k in GAP_STEPS[mode])}):
-            found = (_eyes(region, gap, width, ink) if mode == "lines"
-                     else _eyes(region, gap, width, lightness=lightness))
+            found = (region_eyes(region, gap, width, ink) if mode == "lines"
+                     else region_eyes(region, gap, width, lightness=lightness))
             if found is not None:
                 break
         if found is None and mode == "color":
-            found = _ringed_eyes(region, width, lightness)
+            found = ringed_eyes(region, width, lightness)
         if found is None:
             continue
         eyes, score, filled = found
+        # The face the eyes' spacing gives is not far wider than the region: holes in hair of
+        # the skin's colours far apart are no eyes (flat tuning seeds 33 and 35: 1.45 and 1.64
+        # times; true faces of colour tuning seeds 0-59 up to 1.26).
+        if np.hypot(*(eyes[1] - eyes[0])) / EYE_SPACING > FACE_WIDER * np.ptp(np.nonzero(filled.any(axis=0))[0]):
+            continue
         offset = np.array([sl[0].start, sl[1].start], float)
         if best is None or score > best[0]:
             best = (score, filled, offset, eyes[0] + offset, eyes[1] + offset)
@@ -374,19 +168,122 @@ def _face_among(rgb: np.ndarray, mode: str, skin: np.ndarray, edges: np.ndarray 
     ys, xs = np.nonzero(filled)
     # The width seen at the eyes is narrowed by hair over the cheeks and widened by ears (or by
     # skin-coloured hair): the eyes' spacing says more.
-    u, v, face_w = _eye_frame(ys + offset[0], xs + offset[1], left, right)
+    u, v, face_w = eye_frame(ys + offset[0], xs + offset[1], left, right)
     if face_w < 16:  # a pair of specks, not eyes
         return None
-    chin = _chin(u, v, face_w)
+    chin = chin_depth(u, v, face_w)
     if chin is None:
         chin = EYES_TO_CHIN * face_w
     c, s = np.cos(tilt), np.sin(tilt)
     cu, cv = 0.0, chin - 0.5 * face_w
     cx, cy = mid[1] + c * cu - s * cv, mid[0] + s * cu + c * cv
-    # Kept square (the camera reads a square as a sphere): moved inside the drawing, or where the
-    # face is larger than the drawing, the drawing's largest square.
-    side = min(face_w, float(w), float(h))
+    return Face(_square_box(cx, cy, face_w, w, h), float(np.degrees(tilt)),
+                ((float(lx), float(ly)), (float(rx), float(ry))))
+
+
+def _square_box(cx: float, cy: float, side: float, w: int, h: int) -> tuple[float, float, float, float]:
+    """The face's box about (cx, cy), kept square (the camera reads a square as a sphere): moved
+    inside the drawing, or where the face is larger than the drawing, the drawing's largest square."""
+    side = min(side, float(w), float(h))
     x0 = float(np.clip(cx - 0.5 * side, 0.0, w - side))
     y0 = float(np.clip(cy - 0.5 * side, 0.0, h - side))
-    box = (x0, y0, x0 + side, y0 + side)
-    return Face(box, float(np.degrees(tilt)), ((float(lx), float(ly)), (float(rx), float(ry))))
+    return (x0, y0, x0 + side, y0 + side)
+
+
+def _open_ground(rgb: np.ndarray) -> np.ndarray:
+    """The drawing's open ground: pixels of the colour most of its border has (within GROUND_DE
+    in CIELAB) joined to the border through such pixels. An outline parts it from hair or a face
+    of the same colour."""
+    lab = color.rgb2lab(rgb)
+    rim = np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]])
+    like = np.linalg.norm(lab - np.median(rim, axis=0), axis=-1) < GROUND_DE
+    labels, n = ndimage.label(like)
+    on_border = _sides_touched(labels, n) > 0
+    on_border[0] = False
+    return on_border[labels]
+
+
+def _featureless_face(rgb: np.ndarray, skin: np.ndarray) -> Face | None:
+    """A face drawn without features (the docs/drawings kind), upright: the largest region of
+    ``skin`` of a face's size that stays off the drawing's border, where it is of a face's shape
+    and framed as one (:func:`_face_shaped`); the next where the largest is a mass of hair of the
+    skin's colours over it. Anything else there (a face run into hair of its colours, a hand)
+    means no face is found. Its width is the widest row's, its chin its lowest point near that
+    row's middle."""
+    h, w = skin.shape
+    regions, n = ndimage.label(skin)
+    if n == 0:
+        return None
+    area, ground = _region_sizes(regions, n)
+    on_border = _sides_touched(regions, n) > 0
+    boxes, open_ground, best = ndimage.find_objects(regions), _open_ground(rgb), None
+    for r in np.argsort(area[1:])[::-1][:12] + 1:
+        if area[r] < MIN_FACE_SHARE * h * w or ground[r] or on_border[r]:
+            continue
+        sl = boxes[r - 1]
+        filled = ndimage.binary_fill_holes(regions[sl] == r)
+        seen = _face_shaped(filled, area[r], sl, open_ground)
+        if seen == "hair over a face":
+            continue
+        if seen == "face":
+            best = (filled, sl)
+        break
+    if best is None:
+        return None
+    filled, sl = best
+    widest = int(np.argmax(filled.sum(axis=1)))
+    xs = np.nonzero(filled[widest])[0]
+    side = float(xs[-1] - xs[0] + 1)
+    cx = 0.5 * (xs[0] + xs[-1])
+    centre = np.abs(np.arange(filled.shape[1]) - cx) < 0.12 * side
+    chin = float(np.nonzero(filled[:, centre].any(axis=1))[0].max() + 1)
+    jaw = _jaw_circle(filled, widest)
+    if jaw is not None and side < 2.0 * jaw[1] <= JAW_WIDER * side:
+        cx, side = jaw[0], 2.0 * jaw[1]  # side locks over the cheeks: the jaw shows the face wider
+    cx, chin = cx + sl[1].start + 0.5, chin + sl[0].start
+    return Face(_square_box(cx, chin - 0.5 * side, side, w, h), 0.0, None)
+
+
+def _jaw_circle(filled: np.ndarray, widest: int) -> tuple[float, float] | None:
+    """The centre column and radius of the circle (least squares) through a face region's jaw:
+    the lowest pixel of each column that reaches below its widest row ``widest``. None where too
+    few columns do."""
+    cols = np.nonzero(filled[widest + 1:].any(axis=0))[0]
+    if len(cols) < 8:
+        return None
+    x = cols.astype(np.float64)
+    y = (filled.shape[0] - 1 - np.argmax(filled[::-1, cols], axis=0)).astype(np.float64)
+    # x^2 + y^2 + d x + e y + f = 0, linear in (d, e, f)
+    (d, e, f), *_ = np.linalg.lstsq(np.stack([x, y, np.ones_like(x)], 1), -(x * x + y * y), rcond=None)
+    r2 = 0.25 * (d * d + e * e) - f
+    return (-0.5 * d, float(np.sqrt(r2))) if r2 > 0 else None
+
+
+def _face_shaped(filled: np.ndarray, area: int, sl: tuple[slice, slice], open_ground: np.ndarray) -> str:
+    """Whether a region (``filled``: its holes filled, over its box ``sl`` in the drawing; ``area``
+    its own pixels) is a featureless face ("face"), a mass of hair over one ("hair over a face")
+    or neither ("other")."""
+    if area < FEATURELESS_SKIN * filled.sum():  # a ring of skin round something else
+        return "other"
+    tall, wide = filled.shape
+    if not FEATURELESS_ASPECT[0] <= tall / wide <= FEATURELESS_ASPECT[1]:
+        return "other"
+    hull = morphology.convex_hull_image(filled)
+    if filled.sum() < FEATURELESS_SOLID * hull.sum():
+        return "other"
+    # What the hull adds is the notches of a fringe's points in the top of a face; a hair mass
+    # (of the skin's colours) over a face has them at its bottom, between the points.
+    notches = hull & ~filled
+    if notches.sum() > 0.02 * hull.sum() and notches[tall // 2:].sum() > FEATURELESS_LOW_NOTCHES * notches.sum():
+        return "hair over a face"
+    # The hair is over the face: little of a ring round its upper half is the open ground.
+    h, w = open_ground.shape
+    k = max(2, round(0.06 * wide))
+    y0, x0 = max(sl[0].start - k, 0), max(sl[1].start - k, 0)
+    pad = np.zeros((min(sl[0].stop + k, h) - y0, min(sl[1].stop + k, w) - x0), bool)
+    oy, ox = sl[0].start - y0, sl[1].start - x0
+    pad[oy:oy + tall, ox:ox + wide] = filled
+    ring = ndimage.binary_dilation(pad, morphology.disk(k)) & ~pad
+    ring[oy + tall // 2:] = False
+    framed = ring.any() and open_ground[y0:y0 + pad.shape[0], x0:x0 + pad.shape[1]][ring].mean() <= FEATURELESS_OPEN
+    return "face" if framed else "other"

@@ -104,11 +104,13 @@ def open_source(drawing: str | Path, mode: str = "color", head_box=None, hair_ma
         if face is not None:
             tilt = face.tilt_deg
             box, box_source = face.box, "found"
-            log(f"face found at {_box_text(box, 1 / scale)} (tilted {face.tilt_deg:+.0f} deg); "
-                f"--head-box X0,Y0,X1,Y1 sets it")
+            how = (f"tilted {face.tilt_deg:+.0f} deg" if face.eyes is not None
+                   else "drawn without eyes: the skin-coloured region the hair frames, taken upright")
+            log(f"face found at {_box_text(box, 1 / scale)} ({how}); --head-box X0,Y0,X1,Y1 sets it")
         else:
             box, box_source = default_head_box(w, h), "default"
-            log(f"warning: no face found (no pair of eyes in a skin-coloured region); framing the head by "
+            log(f"warning: no face found (no skin-coloured region with a pair of eyes, or of a face's shape "
+                f"under the hair); framing the head by "
                 f"default at {_box_text(box, 1 / scale)}; --head-box X0,Y0,X1,Y1 sets it")
     if hair_mask is not None:
         hair = load_mask(hair_mask, full)

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from diffhair.camera import head_camera
+from diffhair.camera import default_head_box, head_camera
 from diffhair.fit import FitOptions, fit, load_drawing, prepare_target
 from diffhair.fit import footprints, losses, optimise, refine, run, trim
 from diffhair.fit.metrics import chamfer, iou, silhouette_chamfer
@@ -159,7 +159,9 @@ def _screen_error(layout, hair_a, hair_b, camera) -> float:
 def test_recovers_a_rendered_style_in_color_mode(tmp_path):
     """The fitting alone, as ``diffhair eval --given truth`` measures it: the true hair mask is
     given (``--hair-mask``), so the segmentation's own error on this drawing (hair IoU 0.984)
-    does not decide the outcome; the colours still come from the drawing.
+    does not decide the outcome, and so is the box the truth was rendered in (the default
+    framing; a face drawn without features is found in the render, a little smaller); the
+    colours still come from the drawing.
 
     The bars are what plausible fits reach over perturbations (docs/fitting.md, "Kinks
     unbent"): perturbation seeds 1, 2 and 3 came back at hair IoU 0.969, 0.979 and 0.970 with a
@@ -176,7 +178,8 @@ def test_recovers_a_rendered_style_in_color_mode(tmp_path):
     start = _perturbed(truth)
     _, hair_start, _ = build(start)
     result = fit(tmp_path / "truth.png", tmp_path / "out",
-                 FitOptions(init=start, steps=250, hair_mask=str(tmp_path / "mask.png")), progress=False)
+                 FitOptions(init=start, steps=250, hair_mask=str(tmp_path / "mask.png"),
+                            head_box=default_head_box(512, 512)), progress=False)
     got = result.layers
     assert result.report["segmentation"]["source"].startswith("mask ")  # the mask given was used
     assert iou(np.asarray(got.coverage) > 0.5, want_hair) >= 0.96

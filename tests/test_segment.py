@@ -209,13 +209,51 @@ def test_segments_generated_line_art():
 
 
 def test_finds_the_face_from_its_eyes():
-    """Tilted faces included; a drawing with no face (the example bob has no eyes) finds none."""
+    """Tilted faces included."""
     for seed in (0, 6, 20):  # 20 is tilted by 18 degrees
         d = generate(seed, 512, "color")
         face = find_face(d.rgb)
-        assert face is not None and box_iou(face.box, d.face_box) > 0.75, seed
+        assert face is not None and face.eyes is not None and box_iou(face.box, d.face_box) > 0.75, seed
         assert abs(face.tilt_deg - d.traits["tilt_deg"]) < 3
-    assert find_face(_rgb(DRAWINGS / "bob.png")) is None
+
+
+def _hair_alone(name: str) -> np.ndarray:
+    """An example drawing with its face painted over in the paper's colour: a drawing with no face."""
+    rgb = _rgb(DRAWINGS / f"{name}.png")
+    paper = rgb[2, 2].copy()
+    hair = ndimage.binary_dilation(_truth(name), iterations=4)
+    rgb[~hair] = paper
+    return rgb
+
+
+@pytest.mark.parametrize("name, ext, box, least", [("bob", "png", BOB_BOX, 0.95),
+                                                   ("long", "png", (161, 120, 351, 310), 0.9),
+                                                   ("swept", "jpg", (150, 140, 330, 320), 0.9)])
+def test_finds_a_face_drawn_without_eyes(name, ext, box, least):
+    """The example drawings have no face features: the face is the skin-coloured region under the
+    hair, upright, its width the widest row's, or where side locks hang over the cheeks (long,
+    swept) the circle's through its jaw (0.96 and 0.97; 0.75 and 0.73 from the row; bob 0.96).
+    A drawing of hair alone has none, nor a disc of the face's colour on the paper beside it (no
+    hair over it)."""
+    rgb = _rgb(DRAWINGS / f"{name}.{ext}")
+    face = find_face(rgb)
+    assert face is not None and face.eyes is None and face.tilt_deg == 0.0
+    assert box_iou(face.box, box) > least, face.box
+    if ext == "png":
+        alone = _hair_alone(name)
+        yy, xx = np.mgrid[:512, :512]
+        alone[(yy - 90) ** 2 + (xx - 440) ** 2 < 45 ** 2] = rgb[int(face.box[3]) - 20, int(face.box[0] + face.box[2]) // 2]
+        assert find_face(alone) is None
+
+
+def test_a_hair_mass_of_the_skins_colours_over_a_featureless_face_is_not_the_face():
+    """Tuning seed 31 of the flat kind: light red hair counts as skin, and its cap (fringe
+    included) is a larger region than the face, as round and as solid. The hull of each is
+    notched by the fringe's points: the face's at its top, the cap's at its bottom, between the
+    points. Without that rule the cap was taken (box IoU 0.20)."""
+    d = generate(31, 512, "flat")
+    face = find_face(d.rgb)
+    assert face is not None and face.eyes is None and box_iou(face.box, d.face_box) > 0.7, face
 
 
 def test_finds_the_face_whose_eyes_the_fringe_meets_along_their_lash_lines():
@@ -272,7 +310,7 @@ def test_a_colour_drawings_eyes_hold_a_pupil():
         assert face is not None and box_iou(face.box, d.face_box) > 0.8, seed
         assert abs(face.tilt_deg - d.traits["tilt_deg"]) < 3, seed
     d = generate(184, 512, "color")
-    face = find_face(d.rgb)
+    face = find_face(d.rgb)  # nor a hand beside it, round and framed by a poster, for a face drawn without features
     assert face is None or box_iou(face.box, d.face_box) > 0.6
 
 
@@ -338,6 +376,17 @@ def test_line_art_eyes_hold_an_iris_and_are_an_eyes_size():
     assert find_face(_line_face(4, pupils=True), "lines") is None
 
 
+def test_eyes_far_wider_apart_than_their_region_is_wide_are_no_eyes():
+    """Holes in long hair of the skin's colours (flat tuning seed 35), and the points of long.lines'
+    side locks, make pairs of holes side by side, spaced for a face far wider than their region
+    (1.6 times, in 35): taken for eyes, boxes of IoU 0.15 and 0.19."""
+    d = generate(35, 512, "flat")
+    face = find_face(d.rgb)
+    assert face is None or box_iou(face.box, d.face_box) > 0.6, face
+    face = find_face(_rgb(DRAWINGS / "long.lines.png"), "lines")
+    assert face is None or box_iou(face.box, (161, 120, 351, 310)) > 0.6, face
+
+
 def test_segment_cli_writes_the_mask_and_the_sheet(tmp_path, capsys):
     out, sheet = tmp_path / "mask.png", tmp_path / "sheet.png"
     assert main(["segment", str(DRAWINGS / "bob.png"), "--out", str(out), "--sheet", str(sheet),
@@ -348,10 +397,26 @@ def test_segment_cli_writes_the_mask_and_the_sheet(tmp_path, capsys):
     assert mask.mode == "L" and mask.size == (512, 512)
     assert iou(np.asarray(mask) > 127, _truth("bob")) > 0.97
     assert _open(sheet).size == (3 * 512 + 16, 512)
-    # Without a box: the bob has no eyes, so the default framing, with a warning.
+    # Without a box: the bob has no eyes, and its face is found as the region the hair frames.
     assert main(["segment", str(DRAWINGS / "bob.png"), "--out", str(out)]) == 0
     said = capsys.readouterr().out
+    assert "drawn without eyes" in said and "(found)" in said
+    assert iou(np.asarray(_open(out)) > 127, _truth("bob")) > 0.97
+    # A drawing with no face: the default framing, with a warning.
+    alone = tmp_path / "alone.png"
+    Image.fromarray(np.rint(_hair_alone("bob") * 255).astype(np.uint8)).save(alone)
+    assert main(["segment", str(alone), "--out", str(out)]) == 0
+    said = capsys.readouterr().out
     assert "warning: no face found" in said and "(default)" in said
+
+
+def test_segment_cli_finds_the_hair_of_the_off_centre_jpeg_without_a_box(tmp_path, capsys):
+    """swept.jpg (640 x 480, the head off-centre): the default framing sat in the middle of the
+    drawing and found hair IoU 0.52; from its face, found without eyes, 0.98."""
+    out = tmp_path / "mask.png"
+    assert main(["segment", str(DRAWINGS / "swept.jpg"), "--out", str(out)]) == 0
+    assert "(found)" in capsys.readouterr().out
+    assert iou(np.asarray(_open(out)) > 127, _truth("swept")) > 0.95
 
 
 def test_segment_cli_finds_the_face_of_a_generated_drawing(tmp_path, capsys):
