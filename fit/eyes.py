@@ -25,9 +25,9 @@ from skimage import morphology
 #: Anime proportions, used where the drawing hides a measure: eye centres lie about this share of
 #: the face's width apart, and the chin about this many face widths below the eyes.
 EYE_SPACING, EYES_TO_CHIN = 0.42, 0.45
-#: Line art: the ring of an eye is closed over gaps of this many pixels. An eye's hole is at
-#: least EYE_AREA times the square of the eyes' spacing, and at least EYE_INK of it, EYE_RIM
-#: pixels in from its rim, is ink (an iris, a pupil, a highlight's ring).
+#: An eye is at least EYE_AREA times the square of the eyes' spacing. Line art: the ring of an
+#: eye is closed over gaps of EYE_CLOSE pixels, and at least EYE_INK of its hole, EYE_RIM pixels
+#: in from its rim, is ink (an iris, a pupil, a highlight's ring).
 EYE_CLOSE, EYE_AREA, EYE_INK, EYE_RIM = 3, 0.03, 0.1, 2
 #: Line art's last try, for eyes that are no hole of the face (rings open where the fringe's
 #: points meet them, lenses touching the fringe): an eye is a blob of no ink that at least
@@ -53,6 +53,14 @@ def _side_by_side(dy: float, dx: float, width: float) -> bool:
     return abs(dy) <= 0.7 * abs(dx) and 0.2 * width < np.hypot(dx, dy) < 0.8 * width
 
 
+def _specks(area: float, apart: float, least: float = EYE_AREA) -> bool:
+    """Whether blobs of this area are too small to be eyes ``apart`` pixels apart (under
+    ``least`` times the spacing squared): the tips of fringe spikes that a closing cut off the
+    hair, the knots where outlines meet. The generator's eyes are 0.05 to 0.4 of the spacing
+    squared, such specks under 0.022 (flat tuning seeds 0-39)."""
+    return area < least * apart ** 2
+
+
 def _face_sized(filled: np.ndarray, eyes) -> bool:
     """A face's area is a few times the square of its eyes' spacing (more with the neck, or
     with hair of the skin's colour)."""
@@ -60,14 +68,15 @@ def _face_sized(filled: np.ndarray, eyes) -> bool:
     return 1.5 < filled.sum() / spacing ** 2 < 40
 
 
-def _eye_pair(holes: np.ndarray, width: float, ink: np.ndarray | None = None):
+def _eye_pair(holes: np.ndarray, width: float, ink: np.ndarray | None = None, least: float = EYE_AREA):
     """The two holes most like a pair of eyes (similar areas, side by side: the line through them
     within 35 degrees of horizontal, apart by a fifth to four fifths of the region's width) and
-    how eye-like they are (the smaller's area times the areas' ratio, in widths squared).
+    how eye-like they are (the smaller's area times the areas' ratio, in widths squared). Each
+    is large for the space between them (:func:`_specks`, at ``least``).
 
-    With the drawing's ``ink`` (line art), an eye must also look like one: large for the space
-    between the eyes, and holding an iris or a pupil (ink inside its rim). The gaps between
-    fringe spikes and the knots of strand lines, which also leave pairs of holes, do neither."""
+    With the drawing's ``ink`` (line art), an eye must also hold an iris or a pupil (ink inside
+    its rim). The gaps between fringe spikes and the knots of strand lines, which also leave
+    pairs of holes, do not."""
     labels, n = ndimage.label(holes)
     if n < 2:
         return None
@@ -88,8 +97,9 @@ def _eye_pair(holes: np.ndarray, width: float, ink: np.ndarray | None = None):
             ratio = min(area[i], area[j]) / max(area[i], area[j])
             if ratio < 0.33 or not _side_by_side(dy, dx, width):
                 continue
-            if ink is not None and (min(area[i], area[j]) < EYE_AREA * apart ** 2
-                                    or min(inked[i], inked[j]) < EYE_INK):
+            if _specks(min(area[i], area[j]), apart, least):
+                continue
+            if ink is not None and min(inked[i], inked[j]) < EYE_INK:
                 continue
             score = ratio * min(area[i], area[j])
             if score > best_score:
@@ -186,7 +196,8 @@ def ringed_eyes(region: np.ndarray, width: int, lightness: np.ndarray):
         for b in blobs[i + 1:]:
             dy, dx = b[0] - a[0], b[1] - a[1]
             ratio = min(a[2], b[2]) / max(a[2], b[2])
-            if ratio < 0.6 or not _side_by_side(dy, dx, width):
+            if (ratio < 0.6 or not _side_by_side(dy, dx, width)
+                    or _specks(np.pi * min(a[2], b[2]) ** 2, np.hypot(dx, dy))):
                 continue
             score = ratio * np.pi * min(a[2], b[2]) ** 2  # as _eye_pair's: an area, times the ratio
             if score > best_score:
@@ -223,7 +234,9 @@ def enclosed_eyes(region: np.ndarray, width: int, ink: np.ndarray):
         enclosed = ((rays <= max(4, round(share * width))).sum(0) >= ENCLOSED_RAYS) & ~ink
         blobs = ndimage.binary_opening(enclosed, morphology.disk(2))
         labels, m = ndimage.label(blobs)
-        found = _eye_pair(_eye_sized(labels, m, filled)[labels], width)
+        # What the ink encloses within a reach is an eye's inside in part only (between the
+        # lashes, the pupil), so its size says little (with EYE_AREA, 4 of 60 tuning faces lost).
+        found = _eye_pair(_eye_sized(labels, m, filled)[labels], width, least=0.0)
         if found is None:
             continue
         eyes, score = found

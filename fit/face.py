@@ -207,7 +207,8 @@ def _featureless_face(rgb: np.ndarray, skin: np.ndarray) -> Face | None:
     """A face drawn without features (the docs/drawings kind), upright: the largest region of
     ``skin`` of a face's size that stays off the drawing's border, where it is of a face's shape
     and framed as one (:func:`_face_shaped`); the next where the largest is a mass of hair of the
-    skin's colours over it. Anything else there (a face run into hair of its colours, a hand)
+    skin's colours over it, or a lock of it far taller or wider than a face. A region of a face's
+    proportions that is no face (a face run into hair of its colours, with a hand beside it)
     means no face is found. Its width is the widest row's, its chin its lowest point near that
     row's middle."""
     h, w = skin.shape
@@ -223,7 +224,7 @@ def _featureless_face(rgb: np.ndarray, skin: np.ndarray) -> Face | None:
         sl = boxes[r - 1]
         filled = ndimage.binary_fill_holes(regions[sl] == r)
         seen = _face_shaped(filled, area[r], sl, open_ground)
-        if seen == "hair over a face":
+        if seen in ("hair over a face", "a lock"):
             continue
         if seen == "face":
             best = (filled, sl)
@@ -261,12 +262,13 @@ def _jaw_circle(filled: np.ndarray, widest: int) -> tuple[float, float] | None:
 
 def _face_shaped(filled: np.ndarray, area: int, sl: tuple[slice, slice], open_ground: np.ndarray) -> str:
     """Whether a region (``filled``: its holes filled, over its box ``sl`` in the drawing; ``area``
-    its own pixels) is a featureless face ("face"), a mass of hair over one ("hair over a face")
-    or neither ("other")."""
-    if area < FEATURELESS_SKIN * filled.sum():  # a ring of skin round something else
-        return "other"
+    its own pixels) is a featureless face ("face"), a mass of hair over one ("hair over a face"),
+    far taller or wider than a face ("a lock": twin tails, long hair, a band of the skin's
+    colours) or of a face's proportions but no face ("other")."""
     tall, wide = filled.shape
     if not FEATURELESS_ASPECT[0] <= tall / wide <= FEATURELESS_ASPECT[1]:
+        return "a lock"
+    if area < FEATURELESS_SKIN * filled.sum():  # a ring of skin round something else
         return "other"
     hull = morphology.convex_hull_image(filled)
     if filled.sum() < FEATURELESS_SOLID * hull.sum():

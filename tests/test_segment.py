@@ -256,6 +256,30 @@ def test_a_hair_mass_of_the_skins_colours_over_a_featureless_face_is_not_the_fac
     assert face is not None and face.eyes is None and box_iou(face.box, d.face_box) > 0.7, face
 
 
+def test_specks_for_eyes_so_far_apart_are_no_eyes():
+    """Flat tuning seeds 15 and 38: light hair, whose fringe spikes' tips a closing cuts off
+    the hair, two holes side by side in the face with the outline's ink in them; seed 18: the
+    knots where its outlines meet, blobs of no skin ringed by skin-coloured hair. Taken for eyes
+    (boxes of IoU 0.77, 0.34 and 0.14); a pair's eyes are now at least EYE_AREA of their spacing
+    squared (the generator's eyes 0.05 to 0.4, these under 0.022), and 15 and 38's faces are
+    found as drawn without features."""
+    for seed in (15, 18, 38):
+        d = generate(seed, 512, "flat")
+        face = find_face(d.rgb)
+        assert face is None or face.eyes is None, (seed, face)
+        assert seed == 18 or box_iou(face.box, d.face_box) > 0.75, (seed, face)
+
+
+def test_a_featureless_face_is_looked_for_past_locks_larger_than_it():
+    """Flat tuning seeds 22 (twin tails) and 33 (long hair) of the skin's colours: a tail, or the
+    hair's lower half, is a larger region than the face and far taller than a face is; the face
+    is looked for past it (no face was found in either)."""
+    for seed in (22, 33):
+        d = generate(seed, 512, "flat")
+        face = find_face(d.rgb)
+        assert face is not None and face.eyes is None and box_iou(face.box, d.face_box) > 0.65, (seed, face)
+
+
 def test_finds_the_face_whose_eyes_the_fringe_meets_along_their_lash_lines():
     """Colour drawings whose fringe spikes run into an eye along its lash line (seeds 37, 70
     and 115; 37 is tilted by 21 degrees): no face was found in 37 and 115, and in 70 the pair
