@@ -57,7 +57,7 @@ def chest(box, shape) -> np.ndarray:
 
 
 def under_chin_column(box, shape) -> np.ndarray:
-    """A narrow column just under the chin, where a neck shows (``segment.hair_hangs_under_chin``)."""
+    """A narrow column just under the chin, where a neck shows (``segment.head_drawn_alone``)."""
     x0, y0, x1, y1 = box
     f = x1 - x0
     yy, xx = _grid(shape)

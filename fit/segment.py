@@ -70,8 +70,8 @@ BORDER_HAIR = 0.6
 #: than SHADE_ON_BORDER of the border) is hair running off the drawing, not the background.
 RUN_OFF, SHADE_ON_BORDER = 8.0, 0.1
 #: No neck under the chin (a drawing of the head alone, as in docs/drawings): the column there
-#: (``portrait.under_chin_column``) is of the hair's colours or their shades in at least
-#: NECKLESS_HAIR of its pixels and of the face's in under NECKLESS_SKIN. Within NECK_CLASS of a
+#: (``portrait.under_chin_column``) is of the hair's colours or their shades, or of the ground's
+#: colours, in at least NECKLESS_HAIR of its pixels and of the face's in under NECKLESS_SKIN. Within NECK_CLASS of a
 #: class's colour or shade counts. The generator's colour drawings, which all draw a neck, have
 #: 17 % of the face's colours there and more (tuning seeds 0-119); its heads alone over long
 #: hair 0 %.
@@ -245,9 +245,9 @@ def _segment_color(rgb: np.ndarray, box):
 
     shape = (h, w)
     learnt = colour_classes(clean, band & ~strokes, box)
-    # A head drawn alone, its hair hanging under the chin where a neck would be: no body is
-    # looked for there, and the hair's shades on the border's lower part are the hair's own.
-    body = not hair_hangs_under_chin(clean[under_chin_column(box, shape) & ~strokes], learnt)
+    # A head drawn alone, its hair or the ground under the chin where a neck would be: no body
+    # is looked for there, and the hair's shades on the border's lower part are the hair's own.
+    body = not head_drawn_alone(clean[under_chin_column(box, shape) & ~strokes], learnt)
     if not body:
         learnt = colour_classes(clean, band & ~strokes, box, hair_below=True)
     off_body = share(below_face(box, shape)) < 0.5 if body else np.ones(n, bool)
@@ -318,14 +318,17 @@ def _segment_color(rgb: np.ndarray, box):
     return hair[labels], band, classes, classes["allowed"][labels]
 
 
-def hair_hangs_under_chin(column: np.ndarray, classes: dict) -> bool:
-    """Whether the column under the chin (its pixels' Lab colours) shows the hair alone, with no
-    neck: a head drawn alone, its long hair hanging behind it."""
+def head_drawn_alone(column: np.ndarray, classes: dict) -> bool:
+    """Whether the column under the chin (its pixels' Lab colours) shows no neck, only the hair
+    (long hair hanging behind the head) or the ground (twin tails beside it): a head drawn
+    alone."""
     if not len(column):
         return False
-    hair = float(np.mean(class_distance(column, classes["hair"]) < NECK_CLASS))
-    skin = float(np.mean(class_distance(column, classes["face"]) < NECK_CLASS))
-    return hair >= NECKLESS_HAIR and skin < NECKLESS_SKIN
+    hair = class_distance(column, classes["hair"]) < NECK_CLASS
+    # Paper is near the lightest shades of the face: it is the ground where nearer the ground.
+    d_ground, d_face = class_distance(column, classes["background"], shaded=False), class_distance(column, classes["face"])
+    skin = float(np.mean((d_face < NECK_CLASS) & (d_face < d_ground)))
+    return float(np.mean(hair | (d_ground < NECK_CLASS))) >= NECKLESS_HAIR and skin < NECKLESS_SKIN
 
 
 def continued_shades(mean, pairs, on_line, hair, classes) -> np.ndarray:

@@ -109,6 +109,14 @@ def test_long_hair_below_a_head_drawn_alone_is_hair(seed):
     assert iou(segment(d.rgb, d.face_box, "color").hair, d.hair) > 0.97
 
 
+def test_twin_tails_beside_a_head_drawn_alone_keep_their_shadow():
+    """Flat tuning seed 22: light twin tails whose shadow runs off the bottom, the paper under
+    the chin. Taken for a neck's ground, a body was looked for there, and below the face only
+    the hair's own colours were allowed: both shadows were lost (0.667)."""
+    d = generate(22, 512, "flat")
+    assert iou(segment(d.rgb, d.face_box, "color").hair, d.hair) > 0.97
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("seed, kind, what", [
     (41, "color", "black clothes cut off from black hair by a faint step"),
