@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from PIL import Image
 from scipy import ndimage
+from skimage import color
 
 from diffhair.cli import main
 from diffhair.fit.drawings import generate
@@ -107,6 +108,22 @@ def test_long_hair_below_a_head_drawn_alone_is_hair(seed):
     d = generate(seed, 512, "flat")
     assert d.traits["style"] == "long"
     assert iou(segment(d.rgb, d.face_box, "color").hair, d.hair) > 0.97
+
+
+def test_a_head_drawn_alone_has_hair_or_the_ground_under_its_chin():
+    """The column under the chin (Lab colours) of a head drawn alone shows its long hair or,
+    between twin tails, the paper (near the lightest shades of the face and of light hair, and
+    nearer the paper itself); a neck or a collar there is a body's."""
+    from diffhair.fit.segment import head_drawn_alone
+
+    lab = lambda *rgb: color.rgb2lab(np.array([rgb], float))  # noqa: E731
+    classes = {"hair": lab(0.25, 0.15, 0.1), "face": lab(0.98, 0.88, 0.8), "background": lab(0.99, 0.98, 0.95)}
+    column = lambda rgb: np.repeat(lab(*rgb), 50, axis=0)  # noqa: E731
+    assert head_drawn_alone(column((0.99, 0.98, 0.95)), classes)  # the paper
+    assert head_drawn_alone(column((0.25, 0.15, 0.1)), classes)  # the hair
+    assert not head_drawn_alone(column((0.93, 0.8, 0.72)), classes)  # a neck in the face's shade
+    assert not head_drawn_alone(column((0.2, 0.3, 0.7)), classes)  # a collar
+    assert not head_drawn_alone(np.concatenate([column((0.99, 0.98, 0.95)), column((0.93, 0.8, 0.72))[:10]]), classes)
 
 
 def test_twin_tails_beside_a_head_drawn_alone_keep_their_shadow():
