@@ -351,7 +351,8 @@ def tip_cuts(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np
 def _shape(layout: HairLayout, hair: HairParams, camera: Camera, got: TipTrims, longest: float
            ) -> tuple[HairParams, np.ndarray]:
     """``hair`` shaped as ``got`` says, and the shares of their lengths its strands kept (as
-    ``got.keep``, less where a strand came out longer than ``longest``)."""
+    ``got.keep``, less where a strand came out longer than ``longest``, or than the length it
+    kept where that is longer)."""
     keep = got.keep
 
     def shaped(keep):
@@ -360,12 +361,16 @@ def _shape(layout: HairLayout, hair: HairParams, camera: Camera, got: TipTrims, 
 
     points = shaped(keep)
     # The spline through the points laid again is as long as the curve they were laid on only
-    # to within a percent or so: a strand drawn out to the cap is brought back under it.
+    # to within a percent or so: a strand drawn out to the cap is brought back under it. A
+    # strand already longer (one grown) was tried shifted at the length kept, as its cap
+    # (tip_cuts), and is held to that, not cut to the cap.
+    _, before = dense_curve(np.asarray(hair.points, np.float64), layout.counts, xp=np)
+    cap = np.maximum(longest, np.minimum(keep, 1.0) * before[:, -1])
     _, cum = dense_curve(points, layout.counts, xp=np)
-    over = ((keep > 1.0) | (got.sway_px != 0.0)) & (cum[:, -1] > longest)  # a shift lengthens it too
+    over = ((keep > 1.0) | (got.sway_px != 0.0)) & (cum[:, -1] > cap)  # a shift lengthens it too
     if np.any(over):
         keep = keep.copy()
-        keep[over] *= 0.99 * longest / cum[over, -1]
+        keep[over] *= 0.99 * cap[over] / cum[over, -1]
         points = shaped(keep)
     return HairParams(jnp.asarray(points, hair.points.dtype),
                       jnp.asarray(np.asarray(hair.widths, np.float64) * got.scale, hair.widths.dtype)), keep

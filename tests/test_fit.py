@@ -557,6 +557,26 @@ def test_the_trim_neither_draws_a_strand_into_the_head_nor_past_the_longest():
     assert trim.strand_lengths(layout, trimmed).max() <= trim.LONGEST * lengths.max() + 1e-9
 
 
+def test_a_strand_longer_than_the_cap_is_shifted_at_its_length_not_cut_to_the_cap():
+    """A strand grown longer than the trim's length cap (growth lays strands as long as the
+    drawn hair they go to) may be shifted sideways at its length (``tip_cuts``), and shaped so
+    it keeps that length: it was cut to the cap instead, to half its length, and a fitted crown
+    of spikes lost hair IoU 0.811 -> 0.744 in the trim's second round (flat seed 5444)."""
+    layout, hair, camera, _, _, tip_px = _long_template_view()
+    s = int(np.argmax(tip_px))
+    lengths = trim.strand_lengths(layout, hair)
+    n = layout.n_strands
+    px = np.zeros(n)
+    px[s] = 2.0
+    got = trim.TipTrims(np.ones(n), px, np.ones(n), np.ones(n), 0.0, 0.0)
+    shaped, kept = trim._shape(layout, hair, camera, got, longest=0.6 * float(lengths[s]))
+    after = trim.strand_lengths(layout, shaped)
+    assert kept[s] > 0.98 and after[s] > 0.98 * lengths[s]
+    assert not np.allclose(np.asarray(shaped.points)[s], np.asarray(hair.points)[s])  # shifted
+    others = np.arange(n) != s
+    assert np.allclose(np.asarray(shaped.points)[others], np.asarray(hair.points)[others])
+
+
 def _shading_and(camera, style):
     return build(style)[2], camera, Sharpness.hard()
 
