@@ -56,13 +56,14 @@ FRONT_GAP = 0.1
 @dataclass(frozen=True)
 class Grown:
     """What one event found and did: the uncovered regions (and their pixels), the strands free
-    to move, and the strands it laid anew and the regions they went to."""
+    to move, and the strands it laid anew, the regions they went to and the lines along them."""
 
     gaps: int
     uncovered_px: int
     free: int
     strands: tuple[int, ...] = ()
     regions: int = 0
+    lines: int = 0  # the middle lines laid along them: a region's branches are one each
 
     def line(self) -> str:
         if not self.gaps:
@@ -143,6 +144,53 @@ def middle_line(region: np.ndarray, covered: np.ndarray, head_uv: np.ndarray) ->
     return path[:, ::-1] + 0.5, thickness
 
 
+def branch_lines(region: np.ndarray, covered: np.ndarray, head_uv: np.ndarray, reach_px: float,
+                 most: int) -> list[tuple[np.ndarray, float]]:
+    """The region's middle line (:func:`middle_line`) and then, at most ``most`` in all, one line
+    for each branch that reaches ``reach_px`` or farther (and farther than the region is thick)
+    along the region from the lines so far and the covered hair, farthest first: the spikes of
+    a crown that one gap joins into a ring round the fitted cap, a side lock beside a twin tail.
+    A branch runs from where it leaves the covered hair, or, where it leaves a line laid before,
+    along that line from its start; each line with its own part's thickness in pixels."""
+    first, thick = middle_line(region, covered, head_uv)
+    lines = [(first, thick)]
+    touching = region & ndimage.binary_dilation(covered, iterations=2)
+    if not touching.any():
+        return lines
+    edge = ndimage.distance_transform_edt(region)
+    inside = np.where(region, 1.0, np.inf)
+    middle = np.where(region, 1.0 / (1.0 + edge), np.inf)
+    h, w = region.shape
+    on_line = np.full(region.shape, -1)  # which line a pixel is on, and where along it
+    at = np.zeros(region.shape, int)
+
+    def mark(path, k):
+        px = np.clip((path - 0.5).astype(int), 0, (w - 1, h - 1))
+        on_line[px[:, 1], px[:, 0]] = k
+        at[px[:, 1], px[:, 0]] = np.arange(len(px))
+
+    mark(first, 0)
+    while len(lines) < most:
+        sources = np.argwhere(touching | (on_line >= 0))
+        dist, _ = MCP_Geometric(inside).find_costs(sources)
+        dist = np.where(np.isfinite(dist) & region, dist, -1.0)
+        far = np.unravel_index(np.argmax(dist), dist.shape)
+        if dist[far] < max(reach_px, thick):
+            break
+        mcp = MCP_Geometric(middle)
+        mcp.find_costs(sources, [far])
+        own = np.array(mcp.traceback(far), np.float64)  # (row, col), from a source to the tip
+        part = own.astype(int)[len(own) // 4: max(len(own) * 3 // 4, len(own) // 4 + 1)]
+        branch_thick = 2.0 * float(np.median(edge[part[:, 0], part[:, 1]]))
+        path = own[:, ::-1] + 0.5
+        r, c = own[0].astype(int)
+        if on_line[r, c] >= 0:  # it leaves a line laid before: along that line from its start
+            path = np.concatenate([lines[on_line[r, c]][0][:at[r, c]], path])
+        mark(path, len(lines))
+        lines.append((path, branch_thick))
+    return lines
+
+
 def _smooth(path: np.ndarray, sigma: float) -> np.ndarray:
     if len(path) < 3:
         return path
@@ -221,7 +269,8 @@ def regrow(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np.n
     drawn = np.asarray(hair_mask, bool)
     px_per_unit = _pixels_per_unit(camera, np.asarray(layout.head_center)[None])  # how wide a typical strand looks
     regions = uncovered_regions(owner, drawn)
-    tufts = uncovered_tufts(owner, drawn, TUFT_REACH * float(layout.head_radius) * px_per_unit, regions)
+    reach_px = TUFT_REACH * float(layout.head_radius) * px_per_unit
+    tufts = uncovered_tufts(owner, drawn, reach_px, regions)
     n_large, regions = len(regions), regions + tufts
     real = np.nonzero(layout.real_strands)[0]
     free = free_strands(layout, hair, camera, owner) if regions else []
@@ -235,40 +284,49 @@ def regrow(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np.n
     points = np.array(hair.points, np.float64)
     widths = np.array(hair.widths, np.float64)
     typical = float(np.median(widths[real])) * px_per_unit
-    used, n_regions = [], 0
+    used, n_regions, n_lines = [], 0, 0
+    budget = min(MAX_GROWN, len(free))
     for n, region in enumerate(regions):
-        if len(used) >= min(MAX_GROWN, len(free)):
+        if len(used) >= budget:
             break
-        path, thick = middle_line(region, covered, head_uv)
-        if len(path) < 4:
-            continue
-        path = _smooth(path, sigma=max(2.0, 0.05 * len(path)))
-        if n >= n_large:  # a tuft: only where a strand from the scalp reaches it under drawn hair
-            root = strand_along(path, camera, layout, 2, head_depth)[0]
-            root_uv = np.asarray(camera.project(jnp.asarray(root))[0], np.float64)
-            if not runs_under(np.stack([root_uv, path[0]]), drawn):
+        if n < n_large:
+            lines = branch_lines(region, covered, head_uv, reach_px, budget - len(used))
+        else:  # a tuft: one line, and only where a strand from the scalp reaches it under drawn hair
+            lines = [middle_line(region, covered, head_uv)]
+        laid = 0
+        for path, thick in lines:
+            if len(path) < 4 or len(used) >= budget:
                 continue
-        k = int(np.clip(np.ceil(thick / (1.5 * typical)), 1, MAX_ACROSS))
-        k = min(k, min(MAX_GROWN, len(free)) - len(used))
-        tangent = np.gradient(path, axis=0)
-        normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
-        normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-9)
-        lane = thick / k
-        for j in range(k):
-            s = free[len(used)]
-            side = (j - 0.5 * (k - 1)) * lane
-            c = int(layout.counts[s])
-            points[s, :c] = strand_along(path + side * normal, camera, layout, c, head_depth)
-            points[s, c:] = points[s, c - 1]
-            # Lanes overlap a little: no gaps between them. At the strand's own depth: nearer than
-            # the head's centre where it runs in front of the face.
-            widths[s] = 1.3 * lane / _pixels_per_unit(camera, points[s, :c]) / peak
-            used.append(s)
-        n_regions += 1
+            path = _smooth(path, sigma=max(2.0, 0.05 * len(path)))
+            if n >= n_large:
+                root = strand_along(path, camera, layout, 2, head_depth)[0]
+                root_uv = np.asarray(camera.project(jnp.asarray(root))[0], np.float64)
+                if not runs_under(np.stack([root_uv, path[0]]), drawn):
+                    continue
+            k = int(np.clip(np.ceil(thick / (1.5 * typical)), 1, MAX_ACROSS))
+            k = min(k, budget - len(used))
+            tangent = np.gradient(path, axis=0)
+            normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
+            normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-9)
+            lane = thick / k
+            for j in range(k):
+                s = free[len(used)]
+                side = (j - 0.5 * (k - 1)) * lane
+                c = int(layout.counts[s])
+                points[s, :c] = strand_along(path + side * normal, camera, layout, c, head_depth)
+                points[s, c:] = points[s, c - 1]
+                # Lanes overlap a little: no gaps between them. At the strand's own depth: nearer
+                # than the head's centre where it runs in front of the face.
+                widths[s] = 1.3 * lane / _pixels_per_unit(camera, points[s, :c]) / peak
+                used.append(s)
+            laid += 1
+        n_regions += int(laid > 0)
+        n_lines += laid
         covered = covered | region
     if used:
         pts = settle(points, layout.counts, layout.head_center, float(layout.head_radius))
         points[used] = pts[used]
     dtype = hair.points.dtype
     grown = HairParams(jnp.asarray(points, dtype), jnp.asarray(widths, dtype))
-    return grown, dataclasses.replace(found, strands=tuple(int(s) for s in used), regions=n_regions)
+    return grown, dataclasses.replace(found, strands=tuple(int(s) for s in used),
+                                       regions=n_regions, lines=n_lines)

@@ -294,8 +294,8 @@ def _regrow(c: Candidate, target: Target, step: int, log) -> None:
     or not, as the checkpoint's events say)."""
     hair, _ = c.stage.hair()
     grown_hair, grown = grow.regrow(c.layout, hair, c.camera, np.asarray(target.maps["hair"][0]) > 0.5)
-    event = {"step": step, "strands": list(grown.strands), "regions": grown.regions, "gaps": grown.gaps,
-             "uncovered_px": grown.uncovered_px}
+    event = {"step": step, "strands": list(grown.strands), "regions": grown.regions, "lines": grown.lines,
+             "gaps": grown.gaps, "uncovered_px": grown.uncovered_px}
     new = _initial_from(c, grown_hair, list(grown.strands)) if grown.strands else None
     log(f"{c.name}: {grown.line()}")
     if new is not None:

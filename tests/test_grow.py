@@ -88,6 +88,41 @@ def test_the_middle_line_runs_from_the_covered_hair_to_the_far_end():
     assert edge[mid[:, 1], mid[:, 0]].min() >= 4
 
 
+def _crown_of_spikes(tips, width=8):
+    """A covered cap (a disc) and a drawn gap round its top: a ring and a spike to each tip."""
+    yy, xx = np.mgrid[0:128, 0:128] + 0.5
+    covered = (xx - 64) ** 2 + (yy - 80) ** 2 <= 30 ** 2
+    region = ((xx - 64) ** 2 + (yy - 80) ** 2 <= 38 ** 2) & (yy < 80)
+    for t in tips:
+        d = np.subtract(t, (64, 80)) / np.hypot(*np.subtract(t, (64, 80)))
+        region |= _band(covered.shape, (64 + 34 * d[0], 80 + 34 * d[1]), t, width)
+    return region & ~covered, covered
+
+
+def test_each_spike_of_a_crown_that_one_gap_joins_gets_its_line():
+    """Three spikes joined by a ring round the covered cap are one gap; a line runs to each tip
+    (one line would cover one spike), each as thick as its spike, each from the covered hair or
+    from a line before it. A plain band, and a thick one, get one line: its sides are no branch."""
+    tips = [(20, 30), (64, 8), (110, 32)]
+    region, covered = _crown_of_spikes(tips)
+    lines = grow.branch_lines(region, covered, np.array([64.0, 80.0]), 12, 8)
+    assert len(lines) == 3
+    ends = np.array([path[-1] for path, _ in lines])
+    assert all(np.hypot(*(ends - t).T).min() < 6 for t in tips)
+    assert all(6 <= thick <= 11 for _, thick in lines)
+    near = ndimage.binary_dilation(covered, iterations=3)
+    for path, _ in lines:
+        r, c = path[0].astype(int)[::-1]
+        assert near[r, c]
+    assert len(grow.branch_lines(region, covered, np.array([64.0, 80.0]), 12, 2)) == 2  # at most
+    assert len(grow.branch_lines(region, covered, np.array([64.0, 80.0]), 60, 8)) == 1  # too short
+    cap = np.zeros_like(covered)
+    cap[10:50, 30:90] = True
+    for width in (12, 26):
+        band = _band(cap.shape, (40, 48), (100, 120), width) & ~cap
+        assert len(grow.branch_lines(band, cap, np.array([60.0, 30.0]), 12, 8)) == 1
+
+
 def _long_view(size=128):
     style = template("long")
     layout, hair, _ = build(style)
