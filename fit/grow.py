@@ -7,9 +7,10 @@ picture. Between Adam steps, as 3D Gaussian splatting moves its Gaussians, :func
 such strands (:func:`free_strands`: hidden ones, and those that show only over other hair)
 along the uncovered regions (and the thin tufts, an ahoge, that reach far out) instead: each
 region's middle line is traced from where it meets the fitted hair (or comes nearest the head)
-to its far end, lifted to the depth of the head's centre (in front of the head where it crosses
-the head's image), rooted on the scalp next to it, and given the region's thickness. The model keeps its sizes (strands, control points,
-particles), so nothing compiles again.
+to its far end, and one more to each branch that reaches far out (a crown's spikes that one
+region joins), lifted to the depth of the head's centre (in front of the head where it crosses
+the head's image), rooted on the scalp next to it, and given the thickness along it. The model
+keeps its sizes (strands, control points, particles), so nothing compiles again.
 """
 
 from __future__ import annotations
@@ -118,10 +119,25 @@ def runs_under(points_uv: np.ndarray, mask: np.ndarray, share: float = 0.9) -> b
     return float(np.mean(mask[px[:, 1], px[:, 0]])) >= share
 
 
+def _traced(cost: np.ndarray, sources: np.ndarray, end) -> np.ndarray:
+    """The cheapest path over ``cost`` from the nearest of ``sources`` ((n, 2) rows and columns) to
+    ``end``, as (row, column) pixels from the source."""
+    mcp = MCP_Geometric(cost)
+    mcp.find_costs(sources, [end])
+    return np.array(mcp.traceback(end), int)
+
+
+def _thickness(edge: np.ndarray, path_rc: np.ndarray) -> float:
+    """How thick a region is along a path through it (``edge``: its distance transform), from its
+    middle half, where the path's ends do not thin it."""
+    middle = path_rc[len(path_rc) // 4: max(len(path_rc) * 3 // 4, len(path_rc) // 4 + 1)]
+    return 2.0 * float(np.median(edge[middle[:, 0], middle[:, 1]]))
+
+
 def middle_line(region: np.ndarray, covered: np.ndarray, head_uv: np.ndarray) -> tuple[np.ndarray, float]:
     """The region's middle line as pixel centres (n, 2) in (u, v), from the middle of where it
-    meets the covered hair (or, apart from it, its pixel nearest the head) to the pixel farthest along the
-    region from there, and the region's thickness in pixels along it."""
+    meets the covered hair (or, apart from it, its pixel nearest the head) to the pixel farthest
+    along the region from there, and the region's thickness in pixels along it."""
     ys, xs = np.nonzero(region)
     touching = region & ndimage.binary_dilation(covered, iterations=2)
     if touching.any():  # the middle of where it meets the covered hair
@@ -136,22 +152,20 @@ def middle_line(region: np.ndarray, covered: np.ndarray, head_uv: np.ndarray) ->
     far = np.unravel_index(np.argmax(np.where(np.isfinite(dist), dist, -1.0)), dist.shape)
     # The path keeps to the middle: a step costs less the farther it is from the region's edge.
     edge = ndimage.distance_transform_edt(region)
-    mcp = MCP_Geometric(np.where(region, 1.0 / (1.0 + edge), np.inf))
-    mcp.find_costs([start], [far])
-    path = np.array(mcp.traceback(far), np.float64)
-    centre = path[len(path) // 4: max(len(path) * 3 // 4, len(path) // 4 + 1)].astype(int)
-    thickness = 2.0 * float(np.median(edge[centre[:, 0], centre[:, 1]]))
-    return path[:, ::-1] + 0.5, thickness
+    path = _traced(np.where(region, 1.0 / (1.0 + edge), np.inf), [start], far)
+    return path[:, ::-1] + 0.5, _thickness(edge, path)
 
 
 def branch_lines(region: np.ndarray, covered: np.ndarray, head_uv: np.ndarray, reach_px: float,
                  most: int) -> list[tuple[np.ndarray, float]]:
-    """The region's middle line (:func:`middle_line`) and then, at most ``most`` in all, one line
-    for each branch that reaches ``reach_px`` or farther (and farther than the region is thick)
-    along the region from the lines so far and the covered hair, farthest first: the spikes of
-    a crown that one gap joins into a ring round the fitted cap, a side lock beside a twin tail.
-    A branch runs from where it leaves the covered hair, or, where it leaves a line laid before,
-    along that line from its start; each line with its own part's thickness in pixels."""
+    """The region's middle line (:func:`middle_line`) and then, up to ``most`` lines in all, one
+    for each branch whose tip lies ``reach_px`` or farther along the region from the lines so far
+    and the covered hair, farther than the region is thick along the first line and than twice
+    the deepest place on the way to it (across a wide ring round the cap is no branch), farthest
+    first: the spikes of a crown that one gap joins into a ring round the fitted cap, a side lock
+    beside a twin tail. A branch's line runs from where the hair leading to its tip leaves the
+    covered hair (a spike from its own base), with the thickness of its own part, the part
+    past the lines laid before it."""
     first, thick = middle_line(region, covered, head_uv)
     lines = [(first, thick)]
     touching = region & ndimage.binary_dilation(covered, iterations=2)
@@ -160,34 +174,28 @@ def branch_lines(region: np.ndarray, covered: np.ndarray, head_uv: np.ndarray, r
     edge = ndimage.distance_transform_edt(region)
     inside = np.where(region, 1.0, np.inf)
     middle = np.where(region, 1.0 / (1.0 + edge), np.inf)
+    roots = np.argwhere(touching)
+    laid = np.zeros(region.shape, bool)
     h, w = region.shape
-    on_line = np.full(region.shape, -1)  # which line a pixel is on, and where along it
-    at = np.zeros(region.shape, int)
 
-    def mark(path, k):
+    def lay(path):
         px = np.clip((path - 0.5).astype(int), 0, (w - 1, h - 1))
-        on_line[px[:, 1], px[:, 0]] = k
-        at[px[:, 1], px[:, 0]] = np.arange(len(px))
+        laid[px[:, 1], px[:, 0]] = True
 
-    mark(first, 0)
+    lay(first)
     while len(lines) < most:
-        sources = np.argwhere(touching | (on_line >= 0))
+        sources = np.argwhere(touching | laid)
         dist, _ = MCP_Geometric(inside).find_costs(sources)
         dist = np.where(np.isfinite(dist) & region, dist, -1.0)
         far = np.unravel_index(np.argmax(dist), dist.shape)
         if dist[far] < max(reach_px, thick):
             break
-        mcp = MCP_Geometric(middle)
-        mcp.find_costs(sources, [far])
-        own = np.array(mcp.traceback(far), np.float64)  # (row, col), from a source to the tip
-        part = own.astype(int)[len(own) // 4: max(len(own) * 3 // 4, len(own) // 4 + 1)]
-        branch_thick = 2.0 * float(np.median(edge[part[:, 0], part[:, 1]]))
-        path = own[:, ::-1] + 0.5
-        r, c = own[0].astype(int)
-        if on_line[r, c] >= 0:  # it leaves a line laid before: along that line from its start
-            path = np.concatenate([lines[on_line[r, c]][0][:at[r, c]], path])
-        mark(path, len(lines))
-        lines.append((path, branch_thick))
+        own = _traced(middle, sources, far)  # from the lines so far or the covered hair
+        if dist[far] < 2.0 * edge[own[:, 0], own[:, 1]].max():
+            break
+        path = _traced(middle, roots, far)[:, ::-1] + 0.5
+        lay(path)
+        lines.append((path, _thickness(edge, own)))
     return lines
 
 
@@ -284,49 +292,55 @@ def regrow(layout: HairLayout, hair: HairParams, camera: Camera, hair_mask: np.n
     points = np.array(hair.points, np.float64)
     widths = np.array(hair.widths, np.float64)
     typical = float(np.median(widths[real])) * px_per_unit
-    used, n_regions, n_lines = [], 0, 0
     budget = min(MAX_GROWN, len(free))
+    # Every region's lines first (a region with a line counts as covered for the next), then laid:
+    # every region's first line before any region's branches, so a crown's spikes do not take
+    # the strands a twin tail needs.
+    firsts, branches = [], []
     for n, region in enumerate(regions):
-        if len(used) >= budget:
+        if len(firsts) >= budget:
             break
         if n < n_large:
-            lines = branch_lines(region, covered, head_uv, reach_px, budget - len(used))
+            lines = branch_lines(region, covered, head_uv, reach_px, budget)
         else:  # a tuft: one line, and only where a strand from the scalp reaches it under drawn hair
             lines = [middle_line(region, covered, head_uv)]
-        laid = 0
-        for path, thick in lines:
-            if len(path) < 4 or len(used) >= budget:
-                continue
-            path = _smooth(path, sigma=max(2.0, 0.05 * len(path)))
-            if n >= n_large:
-                root = strand_along(path, camera, layout, 2, head_depth)[0]
-                root_uv = np.asarray(camera.project(jnp.asarray(root))[0], np.float64)
-                if not runs_under(np.stack([root_uv, path[0]]), drawn):
-                    continue
-            k = int(np.clip(np.ceil(thick / (1.5 * typical)), 1, MAX_ACROSS))
-            k = min(k, budget - len(used))
-            tangent = np.gradient(path, axis=0)
-            normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
-            normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-9)
-            lane = thick / k
-            for j in range(k):
-                s = free[len(used)]
-                side = (j - 0.5 * (k - 1)) * lane
-                c = int(layout.counts[s])
-                points[s, :c] = strand_along(path + side * normal, camera, layout, c, head_depth)
-                points[s, c:] = points[s, c - 1]
-                # Lanes overlap a little: no gaps between them. At the strand's own depth: nearer
-                # than the head's centre where it runs in front of the face.
-                widths[s] = 1.3 * lane / _pixels_per_unit(camera, points[s, :c]) / peak
-                used.append(s)
-            laid += 1
-        n_regions += int(laid > 0)
-        n_lines += laid
-        covered = covered | region
+        lines = [(n, _smooth(path, sigma=max(2.0, 0.05 * len(path))), thick)
+                 for path, thick in lines if len(path) >= 4]
+        if n >= n_large and lines:
+            root = strand_along(lines[0][1], camera, layout, 2, head_depth)[0]
+            root_uv = np.asarray(camera.project(jnp.asarray(root))[0], np.float64)
+            if not runs_under(np.stack([root_uv, lines[0][1][0]]), drawn):
+                lines = []
+        if lines:
+            firsts.append(lines[0])
+            branches.extend(lines[1:])
+            covered = covered | region
+    used, laid_in, n_lines = [], set(), 0
+    for n, path, thick in firsts + branches:
+        if len(used) >= budget:
+            break
+        k = int(np.clip(np.ceil(thick / (1.5 * typical)), 1, MAX_ACROSS))
+        k = min(k, budget - len(used))
+        tangent = np.gradient(path, axis=0)
+        normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
+        normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-9)
+        lane = thick / k
+        for j in range(k):
+            s = free[len(used)]
+            side = (j - 0.5 * (k - 1)) * lane
+            c = int(layout.counts[s])
+            points[s, :c] = strand_along(path + side * normal, camera, layout, c, head_depth)
+            points[s, c:] = points[s, c - 1]
+            # Lanes overlap a little: no gaps between them. At the strand's own depth: nearer than
+            # the head's centre where it runs in front of the face.
+            widths[s] = 1.3 * lane / _pixels_per_unit(camera, points[s, :c]) / peak
+            used.append(s)
+        laid_in.add(n)
+        n_lines += 1
     if used:
         pts = settle(points, layout.counts, layout.head_center, float(layout.head_radius))
         points[used] = pts[used]
     dtype = hair.points.dtype
     grown = HairParams(jnp.asarray(points, dtype), jnp.asarray(widths, dtype))
-    return grown, dataclasses.replace(found, strands=tuple(int(s) for s in used),
-                                       regions=n_regions, lines=n_lines)
+    return grown, dataclasses.replace(found, strands=tuple(int(s) for s in used), regions=len(laid_in),
+                                       lines=n_lines)

@@ -88,12 +88,13 @@ def test_the_middle_line_runs_from_the_covered_hair_to_the_far_end():
     assert edge[mid[:, 1], mid[:, 0]].min() >= 4
 
 
-def _crown_of_spikes(tips, width=8):
-    """A covered cap (a disc) and a drawn gap round its top: a ring and a spike to each tip."""
+def _crown_of_spikes(tips, widths, ring=8, low=80):
+    """A covered cap (a disc) and a drawn gap round its top: a ring ``ring`` px wide down to row
+    ``low``, and a spike of each width to each tip."""
     yy, xx = np.mgrid[0:128, 0:128] + 0.5
     covered = (xx - 64) ** 2 + (yy - 80) ** 2 <= 30 ** 2
-    region = ((xx - 64) ** 2 + (yy - 80) ** 2 <= 38 ** 2) & (yy < 80)
-    for t in tips:
+    region = ((xx - 64) ** 2 + (yy - 80) ** 2 <= (30 + ring) ** 2) & (yy < low)
+    for t, width in zip(tips, widths):
         d = np.subtract(t, (64, 80)) / np.hypot(*np.subtract(t, (64, 80)))
         region |= _band(covered.shape, (64 + 34 * d[0], 80 + 34 * d[1]), t, width)
     return region & ~covered, covered
@@ -101,21 +102,29 @@ def _crown_of_spikes(tips, width=8):
 
 def test_each_spike_of_a_crown_that_one_gap_joins_gets_its_line():
     """Three spikes joined by a ring round the covered cap are one gap; a line runs to each tip
-    (one line would cover one spike), each as thick as its spike, each from the covered hair or
-    from a line before it. A plain band, and a thick one, get one line: its sides are no branch."""
-    tips = [(20, 30), (64, 8), (110, 32)]
-    region, covered = _crown_of_spikes(tips)
-    lines = grow.branch_lines(region, covered, np.array([64.0, 80.0]), 12, 8)
-    assert len(lines) == 3
-    ends = np.array([path[-1] for path, _ in lines])
-    assert all(np.hypot(*(ends - t).T).min() < 6 for t in tips)
-    assert all(6 <= thick <= 11 for _, thick in lines)
-    near = ndimage.binary_dilation(covered, iterations=3)
-    for path, _ in lines:
-        r, c = path[0].astype(int)[::-1]
-        assert near[r, c]
-    assert len(grow.branch_lines(region, covered, np.array([64.0, 80.0]), 12, 2)) == 2  # at most
-    assert len(grow.branch_lines(region, covered, np.array([64.0, 80.0]), 60, 8)) == 1  # too short
+    (one line would cover one spike), each as thick as its own spike, each an unbroken path from
+    the covered hair. Across a ring twice as wide no line runs (its far side is no branch). A
+    plain band, and a thick one, get one line: its sides are no branch."""
+    tips, widths = [(20, 30), (64, 10), (108, 34)], [6, 14, 10]
+    head = np.array([64.0, 80.0])
+    for ring, low in ((8, 80), (16, 80), (16, 60)):
+        region, covered = _crown_of_spikes(tips, widths, ring, low)
+        lines = grow.branch_lines(region, covered, head, 12, 8)
+        # Each line ends at a tip or, where the ring is long enough for a line, at its ends.
+        ends = [path[-1] for path, _ in lines]
+        assert all(min(np.hypot(*(e - t)) for t in tips) < 8 or e[1] > low - 8 for e in ends), (ring, ends)
+        assert len(lines) <= 5 and (ring == 16 or len(lines) == 3)
+        near = ndimage.binary_dilation(covered, iterations=3)
+        for t, width in zip(tips, widths):
+            (path, thick), = [line for line in lines if np.hypot(*(line[0][-1] - t)) < 8]
+            if ring == 8 or np.hypot(*(path[0] - head)) > 36:  # not the first line, along the ring
+                assert abs(thick - width) <= 2.5, (ring, t, thick)
+            assert np.abs(np.diff(path, axis=0)).max() <= 1.0
+            r, c = path[0].astype(int)[::-1]
+            assert near[r, c]
+    region, covered = _crown_of_spikes(tips, widths)
+    assert len(grow.branch_lines(region, covered, head, 12, 2)) == 2  # at most
+    assert len(grow.branch_lines(region, covered, head, 60, 8)) == 1  # too short
     cap = np.zeros_like(covered)
     cap[10:50, 30:90] = True
     for width in (12, 26):
@@ -143,7 +152,7 @@ def test_regrow_lays_hidden_strands_along_a_drawn_tail():
     tail = _band(shown.shape, (right - 4, mid_y - 20), (min(right + 30, 126), 124), 14) & ~shown
     drawn = shown | tail
     grown, info = grow.regrow(layout, hair, camera, drawn)
-    assert info.gaps == info.regions == 1 and 1 <= len(info.strands) <= grow.MAX_ACROSS
+    assert info.gaps == info.regions == info.lines == 1 and 1 <= len(info.strands) <= grow.MAX_ACROSS
     assert info.line().startswith(f"grew {len(info.strands)} strands into 1 of 1 uncovered regions")
     strand = np.asarray(layout.strand)
     alone = footprints.exclusive_pixels(footprints.strand_paintings(layout, hair, camera), shown.shape)
