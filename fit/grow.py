@@ -138,20 +138,25 @@ def middle_line(region: np.ndarray, covered: np.ndarray, head_uv: np.ndarray) ->
     """The region's middle line as pixel centres (n, 2) in (u, v), from the middle of where it
     meets the covered hair (or, apart from it, its pixel nearest the head) to the pixel farthest
     along the region from there, and the region's thickness in pixels along it."""
-    ys, xs = np.nonzero(region)
     touching = region & ndimage.binary_dilation(covered, iterations=2)
+    return _middle_line(region, touching, ndimage.distance_transform_edt(region), head_uv)
+
+
+def _middle_line(region, touching, edge, head_uv) -> tuple[np.ndarray, float]:
+    """:func:`middle_line`, given where the region meets the covered hair and its distance
+    transform ``edge``."""
     if touching.any():  # the middle of where it meets the covered hair
         ty, tx = np.nonzero(touching)
         i = np.argmin((tx - tx.mean()) ** 2 + (ty - ty.mean()) ** 2)
         start = (ty[i], tx[i])
     else:
+        ys, xs = np.nonzero(region)
         i = np.argmin((xs - head_uv[0]) ** 2 + (ys - head_uv[1]) ** 2)
         start = (ys[i], xs[i])
     inside = np.where(region, 1.0, np.inf)
     dist, _ = MCP_Geometric(inside).find_costs([start])
     far = np.unravel_index(np.argmax(np.where(np.isfinite(dist), dist, -1.0)), dist.shape)
     # The path keeps to the middle: a step costs less the farther it is from the region's edge.
-    edge = ndimage.distance_transform_edt(region)
     path = _traced(np.where(region, 1.0 / (1.0 + edge), np.inf), [start], far)
     return path[:, ::-1] + 0.5, _thickness(edge, path)
 
@@ -166,12 +171,12 @@ def branch_lines(region: np.ndarray, covered: np.ndarray, head_uv: np.ndarray, r
     beside a twin tail. A branch's line runs from where the hair leading to its tip leaves the
     covered hair (a spike from its own base), with the thickness of its own part, the part
     past the lines laid before it."""
-    first, thick = middle_line(region, covered, head_uv)
-    lines = [(first, thick)]
     touching = region & ndimage.binary_dilation(covered, iterations=2)
+    edge = ndimage.distance_transform_edt(region)
+    first, thick = _middle_line(region, touching, edge, head_uv)
+    lines = [(first, thick)]
     if not touching.any():
         return lines
-    edge = ndimage.distance_transform_edt(region)
     inside = np.where(region, 1.0, np.inf)
     middle = np.where(region, 1.0 / (1.0 + edge), np.inf)
     roots = np.argwhere(touching)

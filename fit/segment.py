@@ -71,10 +71,10 @@ BORDER_HAIR = 0.6
 RUN_OFF, SHADE_ON_BORDER = 8.0, 0.1
 #: No neck under the chin (a drawing of the head alone, as in docs/drawings): the column there
 #: (``portrait.under_chin_column``) is of the hair's colours or their shades, or of the ground's
-#: colours, in at least NECKLESS_HAIR of its pixels and of the face's in under NECKLESS_SKIN. Within NECK_CLASS of a
-#: class's colour or shade counts. The generator's colour drawings, which all draw a neck, have
-#: 17 % of the face's colours there and more (tuning seeds 0-119); its heads alone over long
-#: hair 0 %.
+#: colours, in at least NECKLESS_HAIR of its pixels and of the face's in under NECKLESS_SKIN.
+#: Within NECK_CLASS of a class's colour or shade counts. The generator's colour drawings, which
+#: all draw a neck, have 17 % of the face's colours there and more (tuning seeds 0-119); its
+#: heads alone over long hair 0 %.
 NECKLESS_HAIR, NECKLESS_SKIN, NECK_CLASS = 0.9, 0.05, 10.0
 #: With no neck, a shade of the hair (within NECK_CLASS) on the border is hair running off the
 #: drawing however much of the border it takes, where under LOW_BORDER of it lies on the
@@ -326,7 +326,8 @@ def head_drawn_alone(column: np.ndarray, classes: dict) -> bool:
         return False
     hair = class_distance(column, classes["hair"]) < NECK_CLASS
     # Paper is near the lightest shades of the face: it is the ground where nearer the ground.
-    d_ground, d_face = class_distance(column, classes["background"], shaded=False), class_distance(column, classes["face"])
+    d_ground = class_distance(column, classes["background"], shaded=False)
+    d_face = class_distance(column, classes["face"])
     skin = float(np.mean((d_face < NECK_CLASS) & (d_face < d_ground)))
     return float(np.mean(hair | (d_ground < NECK_CLASS))) >= NECKLESS_HAIR and skin < NECKLESS_SKIN
 
